@@ -11,3 +11,7 @@ from .model.material import Material  # noqa: E402
 from .state import Box, State  # noqa: E402
 
 __all__ = ["Material", "Box", "State", "__version__"]
+
+from .simulation import Simulation, SimulationUnstable  # noqa: E402
+
+__all__ += ["Simulation", "SimulationUnstable"]

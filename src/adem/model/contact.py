@@ -92,15 +92,16 @@ def pair_interaction(dx, dy, dz, ri, rj,
                      wix, wiy, wiz, wjx, wjy, wjz, p):
     """Everything one contact does, for centres separated by (dx, dy, dz) = x_j − x_i.
 
-    Returns a tuple of 15 floats:
+    Returns a tuple of 16 floats:
     force on i (3) [N], torque on i (3) [N m], torque on j (3) [N m] (the force on j is
     minus the force on i), elastic energy, adhesive energy [J], dissipated power of the
-    normal damping, sliding, rolling and twisting channels [W].  All zero when δ ≤ 0.
+    normal damping, sliding, rolling and twisting channels [W], and the overlap δ [m].
+    All zero when δ ≤ 0.
     """
     d = math.sqrt(dx * dx + dy * dy + dz * dz)
     delta = ri + rj - d
     if delta <= 0.0:
-        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     inv_d = 1.0 / d
     nx = dx * inv_d
     ny = dy * inv_d
@@ -155,4 +156,4 @@ def pair_interaction(dx, dy, dz, ri, rj,
     tjz = lj * cz - trz - tw * nz
     return (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
             elastic_energy(delta, a, modulus), -f_adh * delta,
-            f_damp * v_n, p_slide, p_roll, p_twist)
+            f_damp * v_n, p_slide, p_roll, p_twist, delta)

@@ -1,0 +1,1 @@
+"""Compiled kernels: neighbour lists and the time-stepping loop (CPU, Numba)."""

@@ -1,0 +1,240 @@
+"""CPU time stepping: velocity Verlet for translation and rotation (model.md §3), compiled.
+
+Parallel loops split their work into fixed chunks (one per Numba thread).  Each pair
+chunk adds its forces into a buffer of its own, and a per-grain pass sums the buffers in
+chunk order, so there is one writer per array element and the result is bitwise the same
+for a given input and chunk count, however the threads are scheduled.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..model import contact
+
+_pair = njit(cache=True, inline="always")(contact.pair_interaction)
+for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
+              "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque"):
+    setattr(contact, _name, njit(cache=True, inline="always")(getattr(contact, _name)))
+
+# status codes returned by advance()
+OK = 0
+NEEDS_REBUILD = 1
+UNSTABLE_OVERLAP = 2
+UNSTABLE_NONFINITE = 3
+
+# layout of the accumulator vector ``acc``
+DISS_NORMAL, DISS_SLIDING, DISS_ROLLING, DISS_TWISTING = 0, 1, 2, 3  # energies dissipated so far [J]
+ELASTIC, ADHESIVE = 4, 5                                            # at the last force evaluation [J]
+WALL_FX, WALL_FY, WALL_FZ = 6, 7, 8                                 # force of mobile grains on the wall [N]
+CONTACTS, MAX_OVERLAP, MAX_OVERLAP_RATIO = 9, 10, 11                # count, δ_max [m], max δ/min(R_i, R_j)
+N_ACC = 12
+_N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, ratio, spare
+
+
+@njit(cache=True, parallel=True)
+def kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max):
+    """First half kick and drift of every mobile grain; returns the largest squared
+    displacement since the neighbour list was built [m²]."""
+    n = x.shape[0]
+    nch = chunk_max.shape[0]
+    hdt = 0.5 * dt
+    for c in prange(nch):
+        worst = 0.0
+        for i in range(c * n // nch, (c + 1) * n // nch):
+            im = inv_m[i]
+            if im == 0.0:
+                continue
+            ii = inv_i[i]
+            d2 = 0.0
+            for k in range(3):
+                v[i, k] += f[i, k] * im * hdt
+                w[i, k] += t[i, k] * ii * hdt
+                x[i, k] += v[i, k] * dt
+                dk = x[i, k] - x_ref[i, k]
+                d2 += dk * dk
+            worst = max(worst, d2)
+        chunk_max[c] = worst
+    return chunk_max.max()
+
+
+@njit(cache=True, parallel=True)
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc):
+    """Contact forces and torques of every listed pair into the per-chunk buffers, and the
+    per-chunk energies, powers, wall force and overlap statistics into ``chunk_acc``."""
+    nch = bounds.shape[0] - 1
+    for c in prange(nch):
+        fb = fbuf[c]
+        tb = tbuf[c]
+        e_el = 0.0
+        e_ad = 0.0
+        p_n = 0.0
+        p_s = 0.0
+        p_r = 0.0
+        p_w = 0.0
+        wfx = 0.0
+        wfy = 0.0
+        wfz = 0.0
+        n_contact = 0
+        ov_max = 0.0
+        ratio_max = 0.0
+        for k in range(bounds[c], bounds[c + 1]):
+            i = pi[k]
+            j = pj[k]
+            dx = x[j, 0] + sx[k] - x[i, 0]
+            dy = x[j, 1] + sy[k] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            ri = radius[i]
+            rj = radius[j]
+            rs = ri + rj
+            if dx * dx + dy * dy + dz * dz >= rs * rs:
+                continue
+            (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
+             el, ad, pw_n, pw_s, pw_r, pw_w, delta) = _pair(
+                dx, dy, dz, ri, rj, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
+                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p)
+            fb[i, 0] += fx
+            fb[i, 1] += fy
+            fb[i, 2] += fz
+            fb[j, 0] -= fx
+            fb[j, 1] -= fy
+            fb[j, 2] -= fz
+            tb[i, 0] += tix
+            tb[i, 1] += tiy
+            tb[i, 2] += tiz
+            tb[j, 0] += tjx
+            tb[j, 1] += tjy
+            tb[j, 2] += tjz
+            if immobile[i]:
+                wfx += fx
+                wfy += fy
+                wfz += fz
+            elif immobile[j]:
+                wfx -= fx
+                wfy -= fy
+                wfz -= fz
+            e_el += el
+            e_ad += ad
+            p_n += pw_n
+            p_s += pw_s
+            p_r += pw_r
+            p_w += pw_w
+            n_contact += 1
+            ov_max = max(ov_max, delta)
+            ratio_max = max(ratio_max, delta / min(ri, rj))
+        a = chunk_acc[c]
+        a[0] = p_n
+        a[1] = p_s
+        a[2] = p_r
+        a[3] = p_w
+        a[4] = e_el
+        a[5] = e_ad
+        a[6] = wfx
+        a[7] = wfy
+        a[8] = wfz
+        a[9] = n_contact
+        a[10] = ov_max
+        a[11] = ratio_max
+
+
+@njit(cache=True, parallel=True)
+def gather_kick(dt, v, w, f, t, f_ext, inv_m, inv_i, fbuf, tbuf):
+    """Sum the chunk buffers (in chunk order) into f, t, clear them, and give the second
+    half kick.  Returns the number of grains with a non-finite force or torque."""
+    n = v.shape[0]
+    nch = fbuf.shape[0]
+    hdt = 0.5 * dt
+    bad = 0
+    for i in prange(n):
+        im = inv_m[i]
+        ii = inv_i[i]
+        finite = True
+        for k in range(3):
+            fk = f_ext[i, k]
+            tk = 0.0
+            for c in range(nch):
+                fk += fbuf[c, i, k]
+                tk += tbuf[c, i, k]
+                fbuf[c, i, k] = 0.0
+                tbuf[c, i, k] = 0.0
+            f[i, k] = fk
+            t[i, k] = tk
+            v[i, k] += fk * im * hdt
+            w[i, k] += tk * ii * hdt
+            finite = finite and math.isfinite(fk) and math.isfinite(tk)
+        if not finite:
+            bad += 1
+    return bad
+
+
+@njit(cache=True)
+def _collect(chunk_acc, acc, dt):
+    """Fold the chunk results of one force evaluation into ``acc``; dt = 0 leaves the
+    dissipated energies untouched (a force evaluation that is not a time step)."""
+    for k in range(4):
+        s = 0.0
+        for c in range(chunk_acc.shape[0]):
+            s += chunk_acc[c, k]
+        acc[k] += s * dt
+    for k in range(4, 10):
+        s = 0.0
+        for c in range(chunk_acc.shape[0]):
+            s += chunk_acc[c, k]
+        acc[k] = s
+    acc[MAX_OVERLAP] = chunk_acc[:, 10].max()
+    acc[MAX_OVERLAP_RATIO] = chunk_acc[:, 11].max()
+
+
+@njit(cache=True)
+def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p,
+                    fbuf, tbuf, chunk_acc, acc):
+    """Forces and torques at the present state without moving anything; returns the
+    number of grains with a non-finite force."""
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc)
+    _collect(chunk_acc, acc, 0.0)
+    zero = np.zeros(v.shape[0])
+    return gather_kick(0.0, v, w, f, t, f_ext, zero, zero, fbuf, tbuf)
+
+
+@njit(cache=True)
+def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
+            x_ref, half_skin, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, chunk_max, acc,
+            max_overlap_ratio):
+    """Up to ``nsteps`` velocity-Verlet steps.
+
+    Returns (completed, status).  With status NEEDS_REBUILD, step ``completed`` has been
+    drifted but not finished: rebuild the neighbour list and call again with resume=True,
+    which starts with that step's force evaluation.  With an UNSTABLE status the state is
+    suspect and the caller restores its last good copy.
+    """
+    for s in range(nsteps):
+        if s > 0 or not resume:
+            disp2 = kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max)
+            if force_rebuild or disp2 > half_skin * half_skin:
+                return s, NEEDS_REBUILD
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc)
+        _collect(chunk_acc, acc, dt)
+        bad = gather_kick(dt, v, w, f, t, f_ext, inv_m, inv_i, fbuf, tbuf)
+        if bad > 0:
+            return s, UNSTABLE_NONFINITE
+        if acc[MAX_OVERLAP_RATIO] > max_overlap_ratio:
+            return s, UNSTABLE_OVERLAP
+    return nsteps, OK
+
+
+@njit(cache=True, parallel=True)
+def kinetic_energies(v, w, masses, inertia):
+    """(translational, rotational) kinetic energy [J]."""
+    et = 0.0
+    er = 0.0
+    for i in prange(v.shape[0]):
+        et += 0.5 * masses[i] * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+        er += 0.5 * inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+    return et, er
+
+
+def chunk_bounds(n_items: int, n_chunks: int) -> np.ndarray:
+    """Equal contiguous ranges: bounds[c]..bounds[c+1] for chunk c."""
+    return (np.arange(n_chunks + 1, dtype=np.int64) * n_items) // n_chunks

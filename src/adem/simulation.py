@@ -1,0 +1,356 @@
+"""The run loop: a State, the contact law's constants, the neighbour list, observers and
+checkpoints.  SI units throughout.
+
+    sim = Simulation(state, material=Material.silica(), dt=5e-11)
+    sim.attach(lambda s: print(s.time, s.observables()["kinetic"]), every=1000)
+    sim.run(10_000)
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time as _time
+
+import numba
+import numpy as np
+
+from . import __version__
+from .engine import cpu, neighbors
+from .model.material import Material
+from .state import Box, State
+
+__all__ = ["Simulation", "SimulationUnstable"]
+
+LEVER_ARMS = {"radius": 0.0, "contact": 1.0}
+
+
+class SimulationUnstable(RuntimeError):
+    """The integration blew up (non-finite force or an overlap beyond the allowed fraction).
+    The simulation's state has been restored to the last good one."""
+
+
+@dataclasses.dataclass
+class _Observer:
+    callback: object
+    every: int
+
+
+class Simulation:
+    """Adhesive grains integrated with velocity Verlet.
+
+    state : State (mobile and immobile grains).  wall : optional State of immobile grains
+        appended to ``state``.
+    material : Material (default silica).  dt : time step [s].
+    skin : Verlet skin [m] (default 0.1 R); the list is rebuilt when a grain has moved
+        more than skin/2 since the last build.
+    threads : Numba threads (default: all); also fixes the number of work chunks, and
+        results are bitwise reproducible for a given chunk count.
+    lever_arm : "radius" (model.md: torques with lever R_i) or "contact" (R_i − δ/2, the
+        distance to the contact point, which conserves angular momentum exactly).
+    max_initial_overlap : a ValueError is raised if two grains start overlapping by more
+        than this fraction of the smaller radius.
+    max_overlap : the run stops with SimulationUnstable if an overlap exceeds this fraction
+        of the smaller radius.
+    rebuild_every_step : rebuild the neighbour list at every step (for checks).
+    """
+
+    def __init__(self, state: State, material: Material | None = None, dt: float = 5e-11, *,
+                 wall: State | None = None, skin: float | None = None, threads: int | None = None,
+                 lever_arm: str = "radius", max_initial_overlap: float = 0.01, max_overlap: float = 0.5,
+                 rebuild_every_step: bool = False, _checkpoint: dict | None = None):
+        if not isinstance(state, State):
+            raise TypeError(f"state must be an adem.State, got {type(state).__name__}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite time step > 0 s, got {dt!r}")
+        if lever_arm not in LEVER_ARMS:
+            raise ValueError(f"lever_arm must be one of {sorted(LEVER_ARMS)}, got {lever_arm!r}")
+        for name, value in (("max_initial_overlap", max_initial_overlap), ("max_overlap", max_overlap)):
+            if not (isinstance(value, (int, float)) and 0 < value <= 1):
+                raise ValueError(f"{name} must be a fraction of the radius in (0, 1], got {value!r}")
+        self.material = material if material is not None else Material.silica()
+        if not isinstance(self.material, Material):
+            raise TypeError(f"material must be an adem.Material, got {type(self.material).__name__}")
+        self.state = State.concatenate([state, wall], renumber=False) if wall is not None else state
+        if len(self.state) == 0:
+            raise ValueError("state has no grains")
+        self.dt = float(dt)
+        self.skin = 0.1 * self.material.radius if skin is None else float(skin)
+        if not (math.isfinite(self.skin) and self.skin > 0):
+            raise ValueError(f"skin must be a length > 0 m, got {skin!r}")
+        self.threads = int(threads) if threads is not None else numba.config.NUMBA_NUM_THREADS
+        if not 1 <= self.threads <= numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {threads!r}")
+        self.lever_arm = lever_arm
+        self.max_overlap = float(max_overlap)
+        self.rebuild_every_step = bool(rebuild_every_step)
+        neighbors.check_box(self.state.box.lx, self.state.box.ly, float(self.state.radii.max()), self.skin)
+
+        m = self.material
+        eta_t, eta_r, eta_w = m.damping(self.dt)
+        self.params = np.array([m.reduced_modulus, m.shear_modulus, m.damping_time, m.gamma_eff,
+                                m.rolling_length, eta_t, eta_r, eta_w, LEVER_ARMS[lever_arm]])
+        mobile = ~self.state.immobile
+        self._inv_m = np.where(mobile, 1.0 / self.state.masses, 0.0)
+        self._inv_i = np.where(mobile, 1.0 / self.state.moments_of_inertia, 0.0)
+        n = len(self.state)
+        self.n_chunks = self.threads
+        self._fbuf = np.zeros((self.n_chunks, n, 3))
+        self._tbuf = np.zeros((self.n_chunks, n, 3))
+        self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
+        self._chunk_max = np.zeros(self.n_chunks)
+        self._observers: list[_Observer] = []
+        self.rebuilds = 0
+        if _checkpoint is None:
+            self.forces = np.zeros((n, 3))
+            self.torques = np.zeros((n, 3))
+            self.external_force = np.zeros((n, 3))
+            self._acc = np.zeros(cpu.N_ACC)
+            self.step = 0
+            self._rebuild()
+            self._check_initial_overlaps(max_initial_overlap)
+            self._evaluate_forces()
+        else:
+            self._restore(_checkpoint)
+
+    # ------------------------------------------------------------------ set-up
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self.step * self.dt
+
+    def launch(self, velocity) -> None:
+        """Give every mobile grain the velocity (3,) [m/s] and no rotation."""
+        velocity = np.asarray(velocity, dtype=np.float64)
+        if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
+            raise ValueError(f"velocity must be a finite (vx, vy, vz) in m/s, got {velocity!r}")
+        mobile = ~self.state.immobile
+        self.state.velocities[mobile] = velocity
+        self.state.angular_velocities[mobile] = 0.0
+        self._evaluate_forces()
+
+    def attach(self, callback, every: int = 1000) -> None:
+        """Call ``callback(sim)`` every ``every`` steps (and never between them)."""
+        if not (isinstance(every, int) and every > 0):
+            raise ValueError(f"every must be a positive number of steps, got {every!r}")
+        self._observers.append(_Observer(callback, every))
+
+    def _rebuild(self) -> None:
+        s = self.state
+        neighbors.wrap_positions(s.positions, s.images, s.box.lx, s.box.ly)
+        self._pairs = neighbors.build_pairs(s.positions, s.radii, s.immobile, s.box.lx, s.box.ly, self.skin)
+        self._x_ref = s.positions.copy()
+        self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
+        self.rebuilds += 1
+
+    def _check_initial_overlaps(self, fraction: float) -> None:
+        s = self.state
+        pi, pj, sx, sy = self._pairs
+        d = s.positions[pj] - s.positions[pi]
+        d[:, 0] += sx
+        d[:, 1] += sy
+        overlap = s.radii[pi] + s.radii[pj] - np.linalg.norm(d, axis=1)
+        ratio = overlap / np.minimum(s.radii[pi], s.radii[pj])
+        if len(ratio) and ratio.max() > fraction:
+            k = int(np.argmax(ratio))
+            raise ValueError(
+                f"positions: grains with ids {s.ids[pi[k]]} and {s.ids[pj[k]]} overlap by {overlap[k]:.3e} m "
+                f"= {ratio[k]:.3g} of the smaller radius (max_initial_overlap = {fraction})")
+
+    def _evaluate_forces(self) -> None:
+        s = self.state
+        self._set_threads()
+        bad = cpu.evaluate_forces(s.positions, s.velocities, s.angular_velocities, self.forces, self.torques,
+                                  self.external_force, s.radii, s.immobile, *self._pairs, self._bounds,
+                                  self.params, self._fbuf, self._tbuf, self._chunk_acc, self._acc)
+        if bad:
+            raise SimulationUnstable(f"{bad} grains have a non-finite force at step {self.step}")
+
+    def _set_threads(self) -> None:
+        numba.set_num_threads(self.threads)
+
+    # ------------------------------------------------------------------ running
+    def run(self, steps: int | None = None, *, until=None, max_steps: int | None = None,
+            max_time: float | None = None, check_every: int = 1000, progress: bool = False) -> int:
+        """Advance ``steps`` steps, or until ``until(sim)`` is true (checked every
+        ``check_every`` steps), capped by ``max_steps`` and ``max_time`` [s of simulated
+        time, counted from now].  Returns the number of steps done.
+
+        An instability raises SimulationUnstable; the state is then the last good one
+        (at most ``check_every`` steps before the failure).
+        """
+        if steps is not None and not (isinstance(steps, (int, np.integer)) and steps >= 0):
+            raise ValueError(f"steps must be a number of steps >= 0, got {steps!r}")
+        if not (isinstance(check_every, int) and check_every > 0):
+            raise ValueError(f"check_every must be a positive number of steps, got {check_every!r}")
+        caps = [int(steps)] if steps is not None else []
+        if max_steps is not None:
+            caps.append(int(max_steps))
+        if max_time is not None:
+            caps.append(int(math.ceil(float(max_time) / self.dt - 1e-9)))
+        if not caps:
+            raise ValueError("run() needs steps, max_steps or max_time (until alone could run forever)")
+        total = max(0, min(caps))
+        bar = _progress_bar(total, self.dt) if progress else None
+        done = 0
+        try:
+            while done < total:
+                chunk = min(total - done, check_every - self.step % check_every,
+                            *(o.every - self.step % o.every for o in self._observers))
+                self._advance(chunk)
+                done += chunk
+                if bar is not None:
+                    bar.update(chunk)
+                for o in self._observers:
+                    if self.step % o.every == 0:
+                        o.callback(self)
+                if until is not None and self.step % check_every == 0 and until(self):
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return done
+
+    def _advance(self, nsteps: int) -> None:
+        s = self.state
+        good = self._snapshot()
+        self._set_threads()
+        resume = False
+        while nsteps > 0:
+            completed, status = cpu.advance(
+                nsteps, resume, self.rebuild_every_step, self.dt, s.positions, s.velocities,
+                s.angular_velocities, self.forces, self.torques, self.external_force, self._inv_m, self._inv_i,
+                s.radii, s.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds, self.params,
+                self._fbuf, self._tbuf, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
+            self.step += completed
+            nsteps -= completed
+            if status == cpu.NEEDS_REBUILD:
+                self._rebuild()
+                resume = True
+            elif status != cpu.OK:
+                failed_at = self.step + 1
+                self._restore_snapshot(good)
+                what = ("a non-finite force or torque" if status == cpu.UNSTABLE_NONFINITE else
+                        f"an overlap beyond {self.max_overlap} of a grain radius")
+                raise SimulationUnstable(
+                    f"the run went unstable at step {failed_at} (t = {failed_at * self.dt:.6e} s) with {what}; "
+                    f"the state was restored to step {self.step}. Reduce dt or check the input.")
+            else:
+                resume = False
+
+    def _snapshot(self) -> dict:
+        s = self.state
+        return dict(x=s.positions.copy(), v=s.velocities.copy(), w=s.angular_velocities.copy(),
+                    images=s.images.copy(), f=self.forces.copy(), t=self.torques.copy(), acc=self._acc.copy(),
+                    pairs=self._pairs, x_ref=self._x_ref, bounds=self._bounds, step=self.step)
+
+    def _restore_snapshot(self, snap: dict) -> None:
+        s = self.state
+        s.positions[:] = snap["x"]
+        s.velocities[:] = snap["v"]
+        s.angular_velocities[:] = snap["w"]
+        s.images[:] = snap["images"]
+        self.forces[:] = snap["f"]
+        self.torques[:] = snap["t"]
+        self._acc[:] = snap["acc"]
+        self._pairs, self._x_ref, self._bounds = snap["pairs"], snap["x_ref"], snap["bounds"]
+        self.step = snap["step"]
+
+    # ------------------------------------------------------------------ observables
+    def observables(self) -> dict:
+        """Energies [J], contact statistics and the wall force [N] at the present step."""
+        s = self.state
+        et, er = cpu.kinetic_energies(s.velocities, s.angular_velocities, s.masses, s.moments_of_inertia)
+        a = self._acc
+        dissipated = {f"dissipated_{name}": float(a[k]) for name, k in (
+            ("normal", cpu.DISS_NORMAL), ("sliding", cpu.DISS_SLIDING), ("rolling", cpu.DISS_ROLLING),
+            ("twisting", cpu.DISS_TWISTING))}
+        total_dissipated = sum(dissipated.values())
+        return {
+            "step": self.step, "time": self.time,
+            "kinetic_translational": et, "kinetic_rotational": er, "kinetic": et + er,
+            "elastic": float(a[cpu.ELASTIC]), "adhesive": float(a[cpu.ADHESIVE]), **dissipated,
+            "dissipated": total_dissipated,
+            "total_energy": float(et + er + a[cpu.ELASTIC] + a[cpu.ADHESIVE] + total_dissipated),
+            "contacts": int(a[cpu.CONTACTS]), "max_overlap": float(a[cpu.MAX_OVERLAP]),
+            "wall_force": a[cpu.WALL_FX:cpu.WALL_FZ + 1].copy(),
+        }
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, path) -> None:
+        """Write the complete state (enough to continue bitwise identically) to an HDF5
+        file, atomically: a temporary file is renamed over ``path`` once complete."""
+        import h5py
+
+        path = os.fspath(path)
+        tmp = f"{path}.tmp{os.getpid()}"
+        with h5py.File(tmp, "w") as h:
+            for name, arr in self.state.arrays().items():
+                h.create_dataset(f"state/{name}", data=arr)
+            for name, arr in (("forces", self.forces), ("torques", self.torques),
+                              ("external_force", self.external_force), ("acc", self._acc),
+                              ("x_ref", self._x_ref)):
+                h.create_dataset(f"sim/{name}", data=arr)
+            for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), self._pairs):
+                h.create_dataset(f"sim/{name}", data=arr)
+            h.attrs["material"] = repr(self.material.to_dict())
+            for name in ("dt", "skin", "threads", "n_chunks", "lever_arm", "max_overlap", "step", "rebuilds"):
+                h.attrs[name] = getattr(self, name)
+            h.attrs["rebuild_every_step"] = self.rebuild_every_step
+            h.attrs["adem_version"] = __version__
+            h.attrs["complete"] = True
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path, threads: int | None = None) -> "Simulation":
+        """Read a file written by :meth:`save`.  The work-chunk count is the saved one, so a
+        continued run is bitwise identical to an uninterrupted one."""
+        import ast
+
+        import h5py
+
+        try:
+            h = h5py.File(os.fspath(path), "r")
+        except OSError as exc:
+            raise ValueError(f"{path}: not a readable checkpoint ({exc})") from None
+        with h:
+            if not h.attrs.get("complete", False):
+                raise ValueError(f"{path}: incomplete checkpoint")
+            state = State.from_arrays({k: h[f"state/{k}"][()] for k in h["state"]})
+            ck = {k: h[f"sim/{k}"][()] for k in h["sim"]}
+            attrs = dict(h.attrs)
+        material = Material(**ast.literal_eval(attrs["material"]))
+        sim = cls.__new__(cls)
+        ck["n_chunks"] = int(attrs["n_chunks"])
+        ck["step"] = int(attrs["step"])
+        ck["rebuilds"] = int(attrs["rebuilds"])
+        sim.__init__(state, material, float(attrs["dt"]), skin=float(attrs["skin"]),
+                     threads=threads if threads is not None else min(int(attrs["threads"]),
+                                                                     numba.config.NUMBA_NUM_THREADS),
+                     lever_arm=str(attrs["lever_arm"]), max_overlap=float(attrs["max_overlap"]),
+                     rebuild_every_step=bool(attrs["rebuild_every_step"]), _checkpoint=ck)
+        return sim
+
+    def _restore(self, ck: dict) -> None:
+        n = len(self.state)
+        self.n_chunks = ck["n_chunks"]
+        self._fbuf = np.zeros((self.n_chunks, n, 3))
+        self._tbuf = np.zeros((self.n_chunks, n, 3))
+        self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
+        self._chunk_max = np.zeros(self.n_chunks)
+        self.forces = np.ascontiguousarray(ck["forces"])
+        self.torques = np.ascontiguousarray(ck["torques"])
+        self.external_force = np.ascontiguousarray(ck["external_force"])
+        self._acc = np.ascontiguousarray(ck["acc"])
+        self._x_ref = np.ascontiguousarray(ck["x_ref"])
+        self._pairs = tuple(np.ascontiguousarray(ck[k]) for k in ("pair_i", "pair_j", "shift_x", "shift_y"))
+        self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
+        self.step = ck["step"]
+        self.rebuilds = ck["rebuilds"]
+
+
+def _progress_bar(total: int, dt: float):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", unit_scale=True, dynamic_ncols=True,
+                postfix=None, desc=f"dt={dt:.3g}s")
