@@ -90,23 +90,21 @@ class Simulation:
         eta_t, eta_r, eta_w = m.damping(self.dt)
         self.params = np.array([m.reduced_modulus, m.shear_modulus, m.damping_time, m.gamma_eff,
                                 m.rolling_length, eta_t, eta_r, eta_w, LEVER_ARMS[lever_arm]])
-        mobile = ~self.state.immobile
-        self._inv_m = np.where(mobile, 1.0 / self.state.masses, 0.0)
-        self._inv_i = np.where(mobile, 1.0 / self.state.moments_of_inertia, 0.0)
         n = len(self.state)
-        self.n_chunks = self.threads
+        self.n_chunks = self.threads if _checkpoint is None else _checkpoint["n_chunks"]
         self._fbuf = np.zeros((self.n_chunks, n, 3))
         self._tbuf = np.zeros((self.n_chunks, n, 3))
         self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
         self._chunk_max = np.zeros(self.n_chunks)
         self._observers: list[_Observer] = []
-        self.rebuilds = 0
         if _checkpoint is None:
             self.forces = np.zeros((n, 3))
             self.torques = np.zeros((n, 3))
             self.external_force = np.zeros((n, 3))
             self._acc = np.zeros(cpu.N_ACC)
             self.step = 0
+            self.rebuilds = 0
+            self._g = _Grains(self.state, self.forces, self.torques, self.external_force, np.arange(n))
             self._rebuild()
             self._check_initial_overlaps(max_initial_overlap)
             self._evaluate_forces()
@@ -127,44 +125,57 @@ class Simulation:
         mobile = ~self.state.immobile
         self.state.velocities[mobile] = velocity
         self.state.angular_velocities[mobile] = 0.0
-        self._evaluate_forces()
+        self._sync_in()
 
     def attach(self, callback, every: int = 1000) -> None:
-        """Call ``callback(sim)`` every ``every`` steps (and never between them)."""
+        """Call ``callback(sim)`` every ``every`` steps (and never between them).  Callbacks
+        read ``sim.state`` and ``sim.observables()``; they must not modify the state."""
         if not (isinstance(every, int) and every > 0):
             raise ValueError(f"every must be a positive number of steps, got {every!r}")
         self._observers.append(_Observer(callback, every))
 
     def _rebuild(self) -> None:
-        s = self.state
-        neighbors.wrap_positions(s.positions, s.images, s.box.lx, s.box.ly)
-        self._pairs = neighbors.build_pairs(s.positions, s.radii, s.immobile, s.box.lx, s.box.ly, self.skin)
-        self._x_ref = s.positions.copy()
+        """Wrap into the box, re-order the grains in space, rebuild the pair list."""
+        g = self._g
+        box = self.state.box
+        neighbors.wrap_positions(g.x, g.images, box.lx, box.ly)
+        g.permute(neighbors.spatial_order(g.x, g.radii, box.lx, box.ly, self.skin))
+        self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
+        self._x_ref = g.x.copy()
         self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
         self.rebuilds += 1
 
     def _check_initial_overlaps(self, fraction: float) -> None:
-        s = self.state
+        g = self._g
         pi, pj, sx, sy = self._pairs
-        d = s.positions[pj] - s.positions[pi]
+        d = g.x[pj] - g.x[pi]
         d[:, 0] += sx
         d[:, 1] += sy
-        overlap = s.radii[pi] + s.radii[pj] - np.linalg.norm(d, axis=1)
-        ratio = overlap / np.minimum(s.radii[pi], s.radii[pj])
+        overlap = g.radii[pi] + g.radii[pj] - np.linalg.norm(d, axis=1)
+        ratio = overlap / np.minimum(g.radii[pi], g.radii[pj])
         if len(ratio) and ratio.max() > fraction:
             k = int(np.argmax(ratio))
+            ids = self.state.ids[g.order[[pi[k], pj[k]]]]
             raise ValueError(
-                f"positions: grains with ids {s.ids[pi[k]]} and {s.ids[pj[k]]} overlap by {overlap[k]:.3e} m "
+                f"positions: grains with ids {ids[0]} and {ids[1]} overlap by {overlap[k]:.3e} m "
                 f"= {ratio[k]:.3g} of the smaller radius (max_initial_overlap = {fraction})")
 
     def _evaluate_forces(self) -> None:
-        s = self.state
+        g = self._g
         self._set_threads()
-        bad = cpu.evaluate_forces(s.positions, s.velocities, s.angular_velocities, self.forces, self.torques,
-                                  self.external_force, s.radii, s.immobile, *self._pairs, self._bounds,
-                                  self.params, self._fbuf, self._tbuf, self._chunk_acc, self._acc)
+        bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
+                                  self._bounds, self.params, self._fbuf, self._tbuf, self._chunk_acc, self._acc,
+                                  self.max_overlap)
+        g.pull(self.state, self.forces, self.torques)
         if bad:
             raise SimulationUnstable(f"{bad} grains have a non-finite force at step {self.step}")
+
+    def _sync_in(self) -> None:
+        """Take up changes the user made to ``state`` or ``external_force`` between runs."""
+        if self._g.differs(self.state, self.external_force):
+            self._g = _Grains(self.state, self.forces, self.torques, self.external_force, self._g.order)
+            self._rebuild()
+            self._evaluate_forces()
 
     def _set_threads(self) -> None:
         numba.set_num_threads(self.threads)
@@ -191,6 +202,7 @@ class Simulation:
         if not caps:
             raise ValueError("run() needs steps, max_steps or max_time (until alone could run forever)")
         total = max(0, min(caps))
+        self._sync_in()
         bar = _progress_bar(total, self.dt) if progress else None
         done = 0
         try:
@@ -198,6 +210,7 @@ class Simulation:
                 chunk = min(total - done, check_every - self.step % check_every,
                             *(o.every - self.step % o.every for o in self._observers))
                 self._advance(chunk)
+                self._g.pull(self.state, self.forces, self.torques)
                 done += chunk
                 if bar is not None:
                     bar.update(chunk)
@@ -212,16 +225,15 @@ class Simulation:
         return done
 
     def _advance(self, nsteps: int) -> None:
-        s = self.state
+        g = self._g
         good = self._snapshot()
         self._set_threads()
         resume = False
         while nsteps > 0:
             completed, status = cpu.advance(
-                nsteps, resume, self.rebuild_every_step, self.dt, s.positions, s.velocities,
-                s.angular_velocities, self.forces, self.torques, self.external_force, self._inv_m, self._inv_i,
-                s.radii, s.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds, self.params,
-                self._fbuf, self._tbuf, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
+                nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
+                g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
+                self.params, self._fbuf, self._tbuf, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:
@@ -239,28 +251,23 @@ class Simulation:
                 resume = False
 
     def _snapshot(self) -> dict:
-        s = self.state
-        return dict(x=s.positions.copy(), v=s.velocities.copy(), w=s.angular_velocities.copy(),
-                    images=s.images.copy(), f=self.forces.copy(), t=self.torques.copy(), acc=self._acc.copy(),
-                    pairs=self._pairs, x_ref=self._x_ref, bounds=self._bounds, step=self.step)
+        return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
+                    bounds=self._bounds, step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
-        s = self.state
-        s.positions[:] = snap["x"]
-        s.velocities[:] = snap["v"]
-        s.angular_velocities[:] = snap["w"]
-        s.images[:] = snap["images"]
-        self.forces[:] = snap["f"]
-        self.torques[:] = snap["t"]
+        self._g = snap["grains"]
         self._acc[:] = snap["acc"]
         self._pairs, self._x_ref, self._bounds = snap["pairs"], snap["x_ref"], snap["bounds"]
         self.step = snap["step"]
+        self._g.pull(self.state, self.forces, self.torques)
+        self._fbuf[:] = 0.0
+        self._tbuf[:] = 0.0
 
     # ------------------------------------------------------------------ observables
     def observables(self) -> dict:
         """Energies [J], contact statistics and the wall force [N] at the present step."""
-        s = self.state
-        et, er = cpu.kinetic_energies(s.velocities, s.angular_velocities, s.masses, s.moments_of_inertia)
+        g = self._g
+        et, er = cpu.kinetic_energies(g.v, g.w, g.masses, g.inertia)
         a = self._acc
         dissipated = {f"dissipated_{name}": float(a[k]) for name, k in (
             ("normal", cpu.DISS_NORMAL), ("sliding", cpu.DISS_SLIDING), ("rolling", cpu.DISS_ROLLING),
@@ -289,7 +296,7 @@ class Simulation:
                 h.create_dataset(f"state/{name}", data=arr)
             for name, arr in (("forces", self.forces), ("torques", self.torques),
                               ("external_force", self.external_force), ("acc", self._acc),
-                              ("x_ref", self._x_ref)):
+                              ("x_ref", self._x_ref), ("order", self._g.order)):
                 h.create_dataset(f"sim/{name}", data=arr)
             for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), self._pairs):
                 h.create_dataset(f"sim/{name}", data=arr)
@@ -332,21 +339,66 @@ class Simulation:
         return sim
 
     def _restore(self, ck: dict) -> None:
-        n = len(self.state)
-        self.n_chunks = ck["n_chunks"]
-        self._fbuf = np.zeros((self.n_chunks, n, 3))
-        self._tbuf = np.zeros((self.n_chunks, n, 3))
-        self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
-        self._chunk_max = np.zeros(self.n_chunks)
         self.forces = np.ascontiguousarray(ck["forces"])
         self.torques = np.ascontiguousarray(ck["torques"])
         self.external_force = np.ascontiguousarray(ck["external_force"])
+        self._g = _Grains(self.state, self.forces, self.torques, self.external_force, ck["order"])
         self._acc = np.ascontiguousarray(ck["acc"])
         self._x_ref = np.ascontiguousarray(ck["x_ref"])
         self._pairs = tuple(np.ascontiguousarray(ck[k]) for k in ("pair_i", "pair_j", "shift_x", "shift_y"))
         self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
         self.step = ck["step"]
         self.rebuilds = ck["rebuilds"]
+
+
+class _Grains:
+    """Per-grain arrays in the engine's order (grains sorted in space at every neighbour
+    rebuild); internal grain k is grain ``order[k]`` of the user's State."""
+
+    _ARRAYS = ("x", "v", "w", "images", "radii", "densities", "immobile", "f", "t", "f_ext",
+               "masses", "inertia", "inv_m", "inv_i", "order")
+
+    def __init__(self, state: State, forces, torques, f_ext, order):
+        o = np.ascontiguousarray(order, dtype=np.int64)
+        self.order = o.copy()
+        self.x, self.v, self.w = state.positions[o], state.velocities[o], state.angular_velocities[o]
+        self.images, self.radii, self.densities = state.images[o], state.radii[o], state.densities[o]
+        self.immobile = state.immobile[o]
+        self.v[self.immobile] = 0.0
+        self.w[self.immobile] = 0.0
+        self.f, self.t, self.f_ext = forces[o], torques[o], np.ascontiguousarray(f_ext, dtype=np.float64)[o]
+        self.masses = 4.0 / 3.0 * np.pi * self.radii**3 * self.densities
+        self.inertia = 0.4 * self.masses * self.radii**2
+        self.inv_m = np.where(self.immobile, 0.0, 1.0 / self.masses)
+        self.inv_i = np.where(self.immobile, 0.0, 1.0 / self.inertia)
+
+    def permute(self, perm) -> None:
+        for name in self._ARRAYS:
+            setattr(self, name, getattr(self, name)[perm])
+
+    def copy(self) -> "_Grains":
+        new = _Grains.__new__(_Grains)
+        for name in self._ARRAYS:
+            setattr(new, name, getattr(self, name).copy())
+        return new
+
+    def pull(self, state: State, forces, torques) -> None:
+        """Write the engine's arrays back into the user's order."""
+        o = self.order
+        state.positions[o] = self.x
+        state.velocities[o] = self.v
+        state.angular_velocities[o] = self.w
+        state.images[o] = self.images
+        forces[o] = self.f
+        torques[o] = self.t
+
+    def differs(self, state: State, f_ext) -> bool:
+        """Whether the user's arrays no longer match the engine's."""
+        o = self.order
+        pairs = ((state.positions, self.x), (state.velocities, self.v), (state.angular_velocities, self.w),
+                 (state.images, self.images), (state.radii, self.radii), (state.densities, self.densities),
+                 (state.immobile, self.immobile), (f_ext, self.f_ext))
+        return not all(np.array_equal(user[o], mine) for user, mine in pairs)
 
 
 def _progress_bar(total: int, dt: float):

@@ -29,7 +29,7 @@ UNSTABLE_NONFINITE = 3
 DISS_NORMAL, DISS_SLIDING, DISS_ROLLING, DISS_TWISTING = 0, 1, 2, 3  # energies dissipated so far [J]
 ELASTIC, ADHESIVE = 4, 5                                            # at the last force evaluation [J]
 WALL_FX, WALL_FY, WALL_FZ = 6, 7, 8                                 # force of mobile grains on the wall [N]
-CONTACTS, MAX_OVERLAP, MAX_OVERLAP_RATIO = 9, 10, 11                # count, δ_max [m], max δ/min(R_i, R_j)
+CONTACTS, MAX_OVERLAP, OVERLAP_EXCESS = 9, 10, 11                   # count, δ_max [m], max δ − limit·min(R_i, R_j)
 N_ACC = 12
 _N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, ratio, spare
 
@@ -44,14 +44,14 @@ def kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max):
     for c in prange(nch):
         worst = 0.0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            im = inv_m[i]
+            im = inv_m[i] * hdt
             if im == 0.0:
                 continue
-            ii = inv_i[i]
+            ii = inv_i[i] * hdt
             d2 = 0.0
             for k in range(3):
-                v[i, k] += f[i, k] * im * hdt
-                w[i, k] += t[i, k] * ii * hdt
+                v[i, k] += f[i, k] * im
+                w[i, k] += t[i, k] * ii
                 x[i, k] += v[i, k] * dt
                 dk = x[i, k] - x_ref[i, k]
                 d2 += dk * dk
@@ -61,9 +61,10 @@ def kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max):
 
 
 @njit(cache=True, parallel=True)
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc):
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, overlap_limit):
     """Contact forces and torques of every listed pair into the per-chunk buffers, and the
-    per-chunk energies, powers, wall force and overlap statistics into ``chunk_acc``."""
+    per-chunk energies, powers, wall force and overlap statistics into ``chunk_acc``
+    (slot 11: the largest δ − overlap_limit · min(R_i, R_j), positive when exceeded)."""
     nch = bounds.shape[0] - 1
     for c in prange(nch):
         fb = fbuf[c]
@@ -79,7 +80,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf
         wfz = 0.0
         n_contact = 0
         ov_max = 0.0
-        ratio_max = 0.0
+        excess_max = -np.inf
         for k in range(bounds[c], bounds[c + 1]):
             i = pi[k]
             j = pj[k]
@@ -123,7 +124,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf
             p_w += pw_w
             n_contact += 1
             ov_max = max(ov_max, delta)
-            ratio_max = max(ratio_max, delta / min(ri, rj))
+            excess_max = max(excess_max, delta - overlap_limit * min(ri, rj))
         a = chunk_acc[c]
         a[0] = p_n
         a[1] = p_s
@@ -136,37 +137,75 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf
         a[8] = wfz
         a[9] = n_contact
         a[10] = ov_max
-        a[11] = ratio_max
+        a[11] = excess_max
+
+
+@njit(cache=True, inline="always")
+def _gather(i, f, t, f_ext, fbuf, tbuf):
+    """f[i], t[i] = external force + the chunk buffers summed in chunk order; buffers
+    cleared.  Returns whether both are finite."""
+    finite = True
+    for k in range(3):
+        fk = f_ext[i, k]
+        tk = 0.0
+        for c in range(fbuf.shape[0]):
+            fk += fbuf[c, i, k]
+            tk += tbuf[c, i, k]
+            fbuf[c, i, k] = 0.0
+            tbuf[c, i, k] = 0.0
+        f[i, k] = fk
+        t[i, k] = tk
+        finite = finite and math.isfinite(fk) and math.isfinite(tk)
+    return finite
 
 
 @njit(cache=True, parallel=True)
 def gather_kick(dt, v, w, f, t, f_ext, inv_m, inv_i, fbuf, tbuf):
-    """Sum the chunk buffers (in chunk order) into f, t, clear them, and give the second
-    half kick.  Returns the number of grains with a non-finite force or torque."""
-    n = v.shape[0]
-    nch = fbuf.shape[0]
+    """Gather the forces and give the second half kick.  Returns the number of grains
+    with a non-finite force or torque."""
     hdt = 0.5 * dt
     bad = 0
-    for i in prange(n):
-        im = inv_m[i]
-        ii = inv_i[i]
-        finite = True
-        for k in range(3):
-            fk = f_ext[i, k]
-            tk = 0.0
-            for c in range(nch):
-                fk += fbuf[c, i, k]
-                tk += tbuf[c, i, k]
-                fbuf[c, i, k] = 0.0
-                tbuf[c, i, k] = 0.0
-            f[i, k] = fk
-            t[i, k] = tk
-            v[i, k] += fk * im * hdt
-            w[i, k] += tk * ii * hdt
-            finite = finite and math.isfinite(fk) and math.isfinite(tk)
-        if not finite:
+    for i in prange(v.shape[0]):
+        if not _gather(i, f, t, f_ext, fbuf, tbuf):
             bad += 1
+        im = inv_m[i] * hdt
+        ii = inv_i[i] * hdt
+        for k in range(3):
+            v[i, k] += f[i, k] * im
+            w[i, k] += t[i, k] * ii
     return bad
+
+
+@njit(cache=True, parallel=True)
+def gather_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, fbuf, tbuf, chunk_max):
+    """One pass that ends a step and starts the next: gather, second half kick, first half
+    kick, drift.  The arithmetic is that of gather_kick followed by kick_drift.  Returns
+    (non-finite grains, largest squared displacement since the list was built [m²])."""
+    n = x.shape[0]
+    nch = chunk_max.shape[0]
+    hdt = 0.5 * dt
+    bad = 0
+    for c in prange(nch):
+        worst = 0.0
+        for i in range(c * n // nch, (c + 1) * n // nch):
+            if not _gather(i, f, t, f_ext, fbuf, tbuf):
+                bad += 1
+            im = inv_m[i] * hdt
+            if im == 0.0:
+                continue
+            ii = inv_i[i] * hdt
+            d2 = 0.0
+            for k in range(3):
+                v[i, k] += f[i, k] * im
+                w[i, k] += t[i, k] * ii
+                v[i, k] += f[i, k] * im
+                w[i, k] += t[i, k] * ii
+                x[i, k] += v[i, k] * dt
+                dk = x[i, k] - x_ref[i, k]
+                d2 += dk * dk
+            worst = max(worst, d2)
+        chunk_max[c] = worst
+    return bad, chunk_max.max()
 
 
 @njit(cache=True)
@@ -184,15 +223,15 @@ def _collect(chunk_acc, acc, dt):
             s += chunk_acc[c, k]
         acc[k] = s
     acc[MAX_OVERLAP] = chunk_acc[:, 10].max()
-    acc[MAX_OVERLAP_RATIO] = chunk_acc[:, 11].max()
+    acc[OVERLAP_EXCESS] = chunk_acc[:, 11].max()
 
 
 @njit(cache=True)
 def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p,
-                    fbuf, tbuf, chunk_acc, acc):
+                    fbuf, tbuf, chunk_acc, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force."""
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc)
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, overlap_limit)
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
     return gather_kick(0.0, v, w, f, t, f_ext, zero, zero, fbuf, tbuf)
@@ -201,26 +240,35 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, boun
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
             x_ref, half_skin, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, chunk_max, acc,
-            max_overlap_ratio):
+            overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
     Returns (completed, status).  With status NEEDS_REBUILD, step ``completed`` has been
     drifted but not finished: rebuild the neighbour list and call again with resume=True,
-    which starts with that step's force evaluation.  With an UNSTABLE status the state is
-    suspect and the caller restores its last good copy.
+    which starts with that step's force evaluation.  With an UNSTABLE status (overlap
+    beyond overlap_limit · min(R_i, R_j), or a non-finite force) the state is suspect and
+    the caller restores its last good copy.
     """
+    limit2 = half_skin * half_skin
+    if nsteps == 0:
+        return 0, OK
+    if not resume:
+        if kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
+            return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        if s > 0 or not resume:
-            disp2 = kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max)
-            if force_rebuild or disp2 > half_skin * half_skin:
-                return s, NEEDS_REBUILD
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, overlap_limit)
         _collect(chunk_acc, acc, dt)
-        bad = gather_kick(dt, v, w, f, t, f_ext, inv_m, inv_i, fbuf, tbuf)
-        if bad > 0:
-            return s, UNSTABLE_NONFINITE
-        if acc[MAX_OVERLAP_RATIO] > max_overlap_ratio:
+        if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
+        if s == nsteps - 1:
+            if gather_kick(dt, v, w, f, t, f_ext, inv_m, inv_i, fbuf, tbuf) > 0:
+                return s, UNSTABLE_NONFINITE
+        else:
+            bad, disp2 = gather_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, fbuf, tbuf, chunk_max)
+            if bad > 0:
+                return s, UNSTABLE_NONFINITE
+            if force_rebuild or disp2 > limit2:
+                return s + 1, NEEDS_REBUILD
     return nsteps, OK
 
 

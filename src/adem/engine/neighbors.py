@@ -45,7 +45,23 @@ def _axis_offsets(n):
 
 
 @njit(cache=True)
-def _bin(x, lx, ly, nx, ny, nz, z0, cz):
+def _grid(x, radius, lx, ly, skin):
+    """Cells of at least 2 R_max + skin: counts (nx, ny, nz), lowest z and z cell size."""
+    n = x.shape[0]
+    cs = 2.0 * radius.max() + skin
+    nx = max(1, int(lx / cs))
+    ny = max(1, int(ly / cs))
+    z0 = x[:, 2].min()
+    zr = x[:, 2].max() - z0
+    nz = max(1, int(zr / cs))
+    nz = min(nz, max(1, 2 * n // (nx * ny) + 1))  # a flying-apart body: taller cells, bounded memory
+    cz = max(cs, zr / nz * (1.0 + 1e-12))
+    return nx, ny, nz, z0, cz
+
+
+@njit(cache=True)
+def _cells(x, lx, ly, nx, ny, nz, z0, cz):
+    """Cell index of every grain, z-major: (iz ny + iy) nx + ix."""
     n = x.shape[0]
     cell = np.empty(n, np.int64)
     for i in range(n):
@@ -53,6 +69,13 @@ def _bin(x, lx, ly, nx, ny, nz, z0, cz):
         iy = min(int(x[i, 1] / ly * ny), ny - 1)
         iz = min(int((x[i, 2] - z0) / cz), nz - 1)
         cell[i] = (iz * ny + iy) * nx + ix
+    return cell
+
+
+@njit(cache=True)
+def _bin(x, lx, ly, nx, ny, nz, z0, cz):
+    n = x.shape[0]
+    cell = _cells(x, lx, ly, nx, ny, nz, z0, cz)
     start = np.zeros(nx * ny * nz + 1, np.int64)
     for i in range(n):
         start[cell[i] + 1] += 1
@@ -64,6 +87,14 @@ def _bin(x, lx, ly, nx, ny, nz, z0, cz):
         items[fill[cell[i]]] = i
         fill[cell[i]] += 1
     return cell, start, items
+
+
+@njit(cache=True)
+def spatial_order(x, radius, lx, ly, skin):
+    """A stable permutation that lists the grains cell by cell (z-major), so that grains
+    close in space are close in memory.  Positions must be wrapped."""
+    nx, ny, nz, z0, cz = _grid(x, radius, lx, ly, skin)
+    return np.argsort(_cells(x, lx, ly, nx, ny, nz, z0, cz), kind="mergesort")
 
 
 @njit(cache=True)
@@ -121,14 +152,7 @@ def build_pairs(x, radius, immobile, lx, ly, skin):
     Positions must already be wrapped into [0, lx) × [0, ly).
     """
     n = x.shape[0]
-    cs = 2.0 * radius.max() + skin
-    nx = max(1, int(lx / cs))
-    ny = max(1, int(ly / cs))
-    z0 = x[:, 2].min()
-    zr = x[:, 2].max() - z0
-    nz = max(1, int(zr / cs))
-    nz = min(nz, max(1, 2 * n // (nx * ny) + 1))  # a flying-apart body: taller cells, bounded memory
-    cz = max(cs, zr / nz * (1.0 + 1e-12))
+    nx, ny, nz, z0, cz = _grid(x, radius, lx, ly, skin)
     cell, start, items = _bin(x, lx, ly, nx, ny, nz, z0, cz)
     offx = _axis_offsets(nx)
     offy = _axis_offsets(ny)

@@ -52,14 +52,14 @@ def regularised_friction(ux, uy, uz, eta, cap):
     """−û · min(η |u|, cap) and its dissipated power min(η|u|, cap)·|u|.
 
     The viscously regularised constant friction shared by sliding (u = v_t, force) and
-    rolling (u = ω_r, torque).
+    rolling (u = ω_r, torque).  The viscous branch needs no square root.
     """
-    speed = math.sqrt(ux * ux + uy * uy + uz * uz)
-    if speed == 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    mag = min(eta * speed, cap)
-    s = -mag / speed
-    return s * ux, s * uy, s * uz, mag * speed
+    u2 = ux * ux + uy * uy + uz * uz
+    if eta * eta * u2 <= cap * cap:
+        return -eta * ux, -eta * uy, -eta * uz, eta * u2
+    speed = math.sqrt(u2)
+    s = -cap / speed
+    return s * ux, s * uy, s * uz, cap * speed
 
 
 def sliding_limit(a, shear_modulus):

@@ -1,0 +1,77 @@
+"""The compaction wave: slice-averaged velocity profiles, the front and its speed (model.md §6; SI)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .profiles import slice_edges, slice_index
+
+__all__ = ["velocity_profile", "wave_front", "wave_speed"]
+
+
+def velocity_profile(positions, velocities, slice_thickness: float, z_wall: float = 0.0,
+                     z_max: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean v_z [m/s] of the grains whose centres lie in each slice.
+
+    positions, velocities : (N, 3) [m, m/s];  slice_thickness : Δz [m];  z_wall : wall
+    surface height [m];  z_max : top of the profile above the wall [m], by default the
+    highest grain centre.  A grain belongs to the slice of its centre (number average);
+    grains below the wall or above z_max are left out.
+
+    Returns (z_edges [m], mean v_z per slice [m/s], NaN for an empty slice).
+    """
+    z = np.asarray(positions, dtype=np.float64)[:, 2] - z_wall
+    vz = np.asarray(velocities, dtype=np.float64)[:, 2]
+    if z.size == 0:
+        raise ValueError("velocity_profile needs at least one grain")
+    edges = slice_edges(slice_thickness, float(np.max(z)) if z_max is None else z_max)
+    k = slice_index(z, edges)
+    inside = k >= 0
+    counts = np.bincount(k[inside], minlength=edges.size - 1)
+    sums = np.bincount(k[inside], weights=vz[inside], minlength=edges.size - 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return edges, np.where(counts > 0, sums / counts, np.nan)
+
+
+def wave_front(z_centres, vz_profile, impact_velocity: float, threshold: float = 0.01) -> float:
+    """Position [m] of the compaction-wave front: the position beyond which the grains still
+    move with the impact velocity.
+
+    Scanning the slices from the far end (largest z) towards the wall, skipping empty
+    (NaN) slices, the front is the centre of the first slice whose mean v_z deviates from
+    ``impact_velocity`` by |v_z − v_imp| ≥ ``threshold`` · |v_imp| (model.md: 1 %).  So
+    every occupied slice above the front moves with the impact velocity (to within the
+    threshold); the resolution is one slice.  NaN when no slice deviates (the wave has
+    not started).
+
+    impact_velocity : the signed v_z of the projectile before impact [m/s], e.g. −0.2.
+    """
+    z, vz = np.asarray(z_centres, dtype=np.float64), np.asarray(vz_profile, dtype=np.float64)
+    if z.shape != vz.shape:
+        raise ValueError(f"z_centres and vz_profile need the same length, got {z.size} and {vz.size}")
+    if not (np.isfinite(impact_velocity) and impact_velocity != 0):
+        raise ValueError(f"impact_velocity must be a finite non-zero v_z [m/s], got {impact_velocity!r}")
+    with np.errstate(invalid="ignore"):
+        deviating = np.flatnonzero(np.abs(vz - impact_velocity) >= threshold * abs(impact_velocity))
+    return float(z[deviating[-1]]) if deviating.size else float("nan")
+
+
+def wave_speed(times, fronts) -> tuple[np.ndarray, np.ndarray]:
+    """Wave velocity V = d(front)/dt [m/s] by finite differences (``np.gradient``: central
+    inside, one-sided at the ends, uneven time steps allowed).
+
+    times : strictly increasing [s];  fronts : front positions [m] at those times (NaN
+    before the wave starts).  The derivative is taken over the finite fronts only.
+    Returns (fronts [m], V [m/s]), aligned with ``times``, V is NaN where the front is NaN,
+    so that V(z) pairs each speed with its front position.
+    """
+    t, z = np.asarray(times, dtype=np.float64), np.asarray(fronts, dtype=np.float64)
+    if t.shape != z.shape or t.ndim != 1:
+        raise ValueError(f"times and fronts need the same 1-d shape, got {t.shape} and {z.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("times must increase strictly")
+    known = np.isfinite(z)
+    if np.count_nonzero(known) < 2:
+        raise ValueError("a wave speed needs at least 2 times with a front")
+    speeds = np.full(z.shape, np.nan)
+    speeds[known] = np.gradient(z[known], t[known])
+    return z, speeds

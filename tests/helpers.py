@@ -1,0 +1,102 @@
+"""Shared builders for the engine tests: small tree aggregates bonded at δ_eq, a grain
+wall, and a few measurements.  Independent of ``adem.build`` on purpose.  SI units."""
+from __future__ import annotations
+
+import numpy as np
+
+import adem
+from reference import ReferenceSystem, constants, equilibrium_overlap_brentq
+
+SILICA = adem.Material.silica()
+R = SILICA.radius
+DT = 5e-11
+
+
+def random_unit_vectors(rng, n=None):
+    u = rng.normal(size=(3,) if n is None else (n, 3))
+    return u / np.linalg.norm(u, axis=-1, keepdims=True)
+
+
+def tree_aggregate(n, rng, material=SILICA, center=(0.0, 0.0, 0.0), clearance=0.05, max_tries=100_000):
+    """Positions (n, 3) of a tree of monodisperse grains built by random attachment: each
+    new grain touches one random earlier grain at the equilibrium overlap δ_eq and keeps a
+    gap of at least ``clearance`` R to all other grains, so the body has no loops, every
+    bond is at δ_eq and the body is force-free."""
+    radius = material.radius
+    bond = 2.0 * radius - equilibrium_overlap_brentq(material)
+    x = np.zeros((n, 3))
+    count = 1
+    tries = 0
+    while count < n:
+        tries += 1
+        if tries > max_tries:
+            raise RuntimeError("tree_aggregate: could not place the grains")
+        parent = rng.integers(count)
+        trial = x[parent] + bond * random_unit_vectors(rng)
+        dist = np.linalg.norm(x[:count] - trial, axis=1)
+        dist[parent] = np.inf
+        if np.all(dist > (2.0 + clearance) * radius):
+            x[count] = trial
+            count += 1
+    return x - x.mean(axis=0) + np.asarray(center, dtype=float)
+
+
+def square_wall(box, z_top, material=SILICA):
+    """An immobile square monolayer at spacing 2R tiling the periodic box (its sides must be
+    multiples of 2R), centres at height z_top − R: the wall surface is z_top."""
+    radius = material.radius
+    nx = int(round(box.lx / (2 * radius)))
+    ny = int(round(box.ly / (2 * radius)))
+    assert np.isclose(nx * 2 * radius, box.lx) and np.isclose(ny * 2 * radius, box.ly)
+    gx, gy = np.meshgrid((np.arange(nx) + 0.5) * box.lx / nx, (np.arange(ny) + 0.5) * box.ly / ny, indexing="ij")
+    pos = np.column_stack([gx.ravel(), gy.ravel(), np.full(nx * ny, z_top - radius)])
+    return adem.State(pos, radius, box, immobile=np.ones(len(pos), bool), densities=material.density)
+
+
+def impact_setup(n_body, rng, speed, cells=8, gap=0.02, material=SILICA):
+    """A tree aggregate of ``n_body`` grains above a square grain wall in a box of
+    ``cells`` × 2R per side, moving at −speed ẑ with its lowest grain ``gap`` R above the
+    wall.  Returns the State (body first, then the wall)."""
+    radius = material.radius
+    box = adem.Box(cells * 2 * radius, cells * 2 * radius)
+    body = tree_aggregate(n_body, rng, material, center=(box.lx / 2, box.ly / 2, 0.0))
+    wall = square_wall(box, z_top=0.0, material=material)
+    body[:, 2] += -body[:, 2].min() + radius * (1.0 + gap)
+    vel = np.tile([0.0, 0.0, -speed], (n_body, 1))
+    body_state = adem.State(body, radius, box, velocities=vel, densities=material.density)
+    return adem.State.concatenate([body_state, wall])
+
+
+def reference_of(sim_or_state, material=SILICA, dt=DT, lever_arm="radius"):
+    """A ReferenceSystem holding the same grains as an engine State (unwrapped)."""
+    state = getattr(sim_or_state, "state", sim_or_state)
+    ext = getattr(sim_or_state, "external_force", None)
+    return ReferenceSystem(state.unwrapped_positions(), state.radii, state.box, constants(material, dt, lever_arm),
+                           dt, velocities=state.velocities, angular_velocities=state.angular_velocities,
+                           densities=state.densities, immobile=state.immobile, external_force=ext)
+
+
+def overlap(state, i, j):
+    """δ of grains i and j (minimum image) [m]."""
+    r = state.positions[j] - state.positions[i]
+    r[0] -= state.box.lx * np.round(r[0] / state.box.lx)
+    r[1] -= state.box.ly * np.round(r[1] / state.box.ly)
+    return state.radii[i] + state.radii[j] - np.linalg.norm(r)
+
+
+def momentum(state):
+    return np.sum(state.masses[:, None] * state.velocities, axis=0)
+
+
+def angular_momentum(state, origin):
+    """Orbital (unwrapped positions about ``origin``) + spin angular momentum [kg m²/s]."""
+    x = state.unwrapped_positions() - origin
+    orbital = np.sum(np.cross(x, state.masses[:, None] * state.velocities), axis=0)
+    spin = np.sum(state.moments_of_inertia[:, None] * state.angular_velocities, axis=0)
+    return orbital + spin
+
+
+def net_torque(state, forces, torques, origin):
+    """Σ (x_i − origin) × F_i + τ_i of the engine's last force evaluation."""
+    x = state.unwrapped_positions() - origin
+    return np.sum(np.cross(x, forces), axis=0) + np.sum(torques, axis=0)
