@@ -82,7 +82,7 @@ def exponential_tail(phi_bulk=0.3, z_knee=40e-6, decay=8e-6, dz=1e-6, z_top=120e
 
 
 def test_body_length_of_an_exponential_tail_is_its_1_over_e_point():
-    edges, phi = exponential_tail(z_knee=40e-6, decay=8e-6)        # 1/e point at 48e-6 + slice offsets
+    edges, phi = exponential_tail(z_knee=40e-6, decay=8e-6)        # φ = bulk/e at z = 48 µm
     centres = 0.5 * (edges[:-1] + edges[1:])
     expected_exact = 40e-6 + 8e-6
     z = body_length(edges, phi)
@@ -106,9 +106,10 @@ def test_body_length_moves_continuously_and_pads_one_empty_slice():
         body_length(flat_edges, np.zeros(10))
 
 
-def test_bulk_filling_ignores_a_dense_wall_layer_and_a_ragged_top():
-    edges, phi = exponential_tail(phi_bulk=0.3)
+def test_bulk_filling_ignores_a_dense_wall_layer_and_stray_grains():
+    edges, phi = exponential_tail(phi_bulk=0.3, z_top=300e-6)
     phi[:3] = 0.6
+    phi[250] = 3e-4                                                  # a lone grain far above the body
     assert body_length(edges, phi) == pytest.approx(body_length(edges, phi, bulk=0.3), rel=1e-12)
 
 
@@ -166,7 +167,8 @@ def test_velocity_law_fit_recovers_phi0_bar_and_alpha():
     assert law.phi0_bar == pytest.approx(ref.intercept, rel=1e-12) and law.alpha == pytest.approx(ref.slope, rel=1e-12)
     assert law.alpha_error == pytest.approx(ref.stderr, rel=1e-10)
     assert law.phi0_bar_error == pytest.approx(ref.intercept_stderr, rel=1e-10)
-    assert abs(law.alpha - 0.35) < 4 * law.alpha_error
+    exact = fit_velocity_law(v, 0.21 + 0.35 * v)
+    assert exact.phi0_bar == pytest.approx(0.21, rel=1e-12) and exact.alpha == pytest.approx(0.35, rel=1e-12)
 
 
 # --------------------------------------------------------------------------- compaction wave
@@ -210,7 +212,7 @@ def test_wave_front_threshold_and_absent_front():
     assert wave_front(z, np.array([0.0, -0.2 * 0.99, np.nan, -0.2]), v_imp) == 2e-6      # 1 % is
     assert math.isnan(wave_front(z, np.full(4, v_imp), v_imp))
     _, v = wave_speed([0.0, 1.0, 2.0, 4.0], [np.nan, 1.0, 2.0, 6.0])
-    assert np.isnan(v[0]) and v[1:] == pytest.approx([1.0, 1.5, 2.0])
+    assert np.isnan(v[0]) and v[1:] == pytest.approx([1.0, 4 / 3, 2.0])     # second order, uneven steps
     with pytest.raises(ValueError, match="increase"):
         wave_speed([0.0, 0.0], [1.0, 2.0])
 

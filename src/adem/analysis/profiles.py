@@ -97,13 +97,12 @@ def _slice_volumes(z, r, edges) -> np.ndarray:
 
 
 def _bulk_filling(phi: np.ndarray) -> float:
-    """Median of φ over the central half of the occupied slices (first to last with φ > 0)."""
-    occupied = np.flatnonzero(phi > 0)
-    if occupied.size == 0:
+    """Volume-weighted median of φ: the slices with φ below it hold half of the grain volume."""
+    ordered = np.sort(phi)
+    held = np.cumsum(ordered)
+    if not held[-1] > 0:
         raise ValueError("the profile is empty (φ = 0 everywhere)")
-    first, last = occupied[0], occupied[-1]
-    quarter = (last - first) // 4
-    return float(np.median(phi[first + quarter:last - quarter + 1]))
+    return float(ordered[np.searchsorted(held, 0.5 * held[-1])])
 
 
 def body_length(z_edges, phi, bulk: float | None = None) -> float:
@@ -113,9 +112,9 @@ def body_length(z_edges, phi, bulk: float | None = None) -> float:
     continued by one empty slice (φ = 0 at the next centre) above the top, so Z varies
     continuously with the profile: Z lies between the centre of the highest slice with
     φ ≥ bulk/e and the next centre.
-    bulk : the bulk filling factor; by default the median of φ over the central half of
-    the occupied slices (from the first to the last slice with φ > 0), which a wall layer
-    or a ragged surface does not move.
+    bulk : the bulk filling factor; by default the volume-weighted median of φ over the
+    slices (half of the grain volume lies in slices with φ below it), which a dense wall
+    layer, a ragged surface or a few stray grains far above barely move.
     """
     z_edges, phi = np.asarray(z_edges, dtype=np.float64), np.asarray(phi, dtype=np.float64)
     if z_edges.shape != (phi.size + 1,):

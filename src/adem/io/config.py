@@ -1,0 +1,196 @@
+"""Run configuration: one TOML file, validated against a schema, resolved with defaults.
+
+Every key is documented here with its unit; ``resolve_config`` rejects unknown keys,
+wrong types, missing required values and impossible values with an error naming the key.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import os
+import tomllib
+
+from ..model.material import Material
+
+__all__ = ["ConfigError", "SCHEMA", "load_config", "resolve_config", "dump_toml"]
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, of the wrong type, missing or impossible."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Key:
+    kind: type | tuple          # accepted Python type(s)
+    default: object = None      # None with required=False: optional and unset
+    required: bool = False
+    check: object = None        # callable(value) -> error text or None
+    doc: str = ""
+
+
+def _positive(v):
+    return None if v > 0 and math.isfinite(v) else "a finite number > 0"
+
+
+def _non_negative(v):
+    return None if v >= 0 and math.isfinite(v) else "a finite number >= 0"
+
+
+def _fraction(v):
+    return None if 0 < v < 0.74 else "a filling factor in (0, 0.74)"
+
+
+def _poisson(v):
+    return None if -1 < v < 0.5 else "a Poisson ratio in (-1, 0.5)"
+
+
+def _lattice(v):
+    return None if v in ("square", "hex") else "'square' or 'hex'"
+
+
+def _material_keys() -> dict:
+    silica = Material.silica()
+    docs = {"radius": "m", "density": "kg/m³", "youngs_modulus": "Pa", "poisson_ratio": "-",
+            "surface_energy": "J/m², γ of one surface", "damping_time": "s, viscoelastic A",
+            "rolling_length": "m, ξ", "sliding_damping": "kg/s, η_t (default 0.1 m/Δt)",
+            "rolling_damping": "kg m²/s, η_r (default 0.1 I/Δt)", "twisting_damping": "kg m²/s, η_w (default 0.1 I/Δt)"}
+    keys = {}
+    for field in dataclasses.fields(Material):
+        default = getattr(silica, field.name)
+        check = _poisson if field.name == "poisson_ratio" else (
+            _positive if field.name in ("radius", "density", "youngs_modulus") else _non_negative)
+        keys[field.name] = Key((int, float), default, check=check, doc=docs[field.name])
+    return keys
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "material": _material_keys(),
+    "aggregate": {
+        "length": Key((int, float), None, check=_positive, doc="along z, in grain radii"),
+        "width": Key((int, float), None, check=_positive, doc="periodic x and y, in grain radii"),
+        "filling": Key((int, float), None, check=_fraction, doc="target global filling factor"),
+        "seed": Key(int, 1, check=_non_negative, doc="builder seed"),
+        "file": Key(str, None, doc="read a body saved by adem build instead of building one"),
+        "max_failed_directions": Key(int, 50, check=_positive, doc="builder retry limit"),
+    },
+    "impact": {
+        "velocity": Key((int, float), None, required=True, check=_positive, doc="m/s, towards the wall"),
+        "wall_lattice": Key(str, "square", check=_lattice, doc="'square' or 'hex' monolayer"),
+        "gap": Key((int, float), 0.01, check=_non_negative, doc="initial gap above the wall, in grain radii"),
+    },
+    "run": {
+        "dt": Key((int, float), 5e-11, check=_positive, doc="s"),
+        "max_time": Key((int, float), 1e-3, check=_positive, doc="s, a cap on simulated time"),
+        "stop_when_settled": Key(bool, True, doc="stop once the wave has passed and the body is at rest"),
+        "settle_energy_fraction": Key((int, float), 1e-3, check=_positive,
+                                      doc="at rest: kinetic energy below this fraction of the impact energy"),
+        "frame_every": Key(int, 20000, check=_positive, doc="steps between saved frames"),
+        "checkpoint_every": Key(int, 500000, check=_positive, doc="steps between checkpoints"),
+        "observe_every": Key(int, 1000, check=_positive, doc="steps between time-series rows"),
+        "threads": Key(int, 0, check=_non_negative, doc="Numba threads, 0 = all cores"),
+        "skin": Key((int, float), 0.1, check=_positive, doc="Verlet skin, in grain radii"),
+    },
+    "analysis": {
+        "slice_thickness": Key((int, float), 5.3, check=_positive, doc="filling-profile slices, in grain radii"),
+        "wave_threshold": Key((int, float), 0.01, check=_positive, doc="front: relative deviation from v_impact"),
+    },
+}
+
+
+def _check_value(where: str, key: Key, value):
+    kinds = key.kind if isinstance(key.kind, tuple) else (key.kind,)
+    if isinstance(value, bool) and bool not in kinds:
+        raise ConfigError(f"{where}: expected {_kind_name(kinds)}, got a boolean {value!r}")
+    if not isinstance(value, kinds):
+        raise ConfigError(f"{where}: expected {_kind_name(kinds)}, got {type(value).__name__} {value!r}")
+    if key.check is not None:
+        problem = key.check(value)
+        if problem:
+            raise ConfigError(f"{where}: expected {problem}, got {value!r}")
+    return float(value) if float in kinds and not isinstance(value, bool) else value
+
+
+def _kind_name(kinds) -> str:
+    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
+    return " or ".join(dict.fromkeys(names[k] for k in kinds))
+
+
+def resolve_config(raw: dict, source: str = "config") -> dict:
+    """Validate ``raw`` (a parsed TOML document) and fill in every default."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: expected a table of sections")
+    for section in raw:
+        if section not in SCHEMA:
+            raise ConfigError(f"{source}: unknown section [{section}]; known: {', '.join(SCHEMA)}")
+    out = {}
+    for section, keys in SCHEMA.items():
+        given = raw.get(section, {})
+        if not isinstance(given, dict):
+            raise ConfigError(f"{source}: [{section}] must be a table")
+        for name in given:
+            if name not in keys:
+                raise ConfigError(f"{source}: unknown key {section}.{name}; known: {', '.join(keys)}")
+        resolved = {}
+        for name, key in keys.items():
+            where = f"{source}: {section}.{name}"
+            if name in given:
+                resolved[name] = _check_value(where, key, given[name])
+            elif key.required:
+                raise ConfigError(f"{where} is required ({key.doc})")
+            else:
+                resolved[name] = copy.deepcopy(key.default)
+        out[section] = resolved
+    agg = out["aggregate"]
+    if agg["file"] is None:
+        for name in ("length", "width", "filling"):
+            if agg[name] is None:
+                raise ConfigError(f"{source}: aggregate.{name} is required unless aggregate.file is given "
+                                  f"({SCHEMA['aggregate'][name].doc})")
+    elif not os.path.exists(agg["file"]):
+        raise ConfigError(f"{source}: aggregate.file {agg['file']!r} does not exist")
+    return out
+
+
+def load_config(path) -> dict:
+    """Read and resolve a run configuration TOML file."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    config = resolve_config(raw, source=path)
+    if config["aggregate"]["file"] is not None and not os.path.isabs(config["aggregate"]["file"]):
+        config["aggregate"]["file"] = os.path.join(os.path.dirname(os.path.abspath(path)),
+                                                   config["aggregate"]["file"])
+    return config
+
+
+def material_from_config(config: dict) -> Material:
+    return Material(**config["material"])
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def dump_toml(config: dict) -> str:
+    """A resolved configuration as TOML text (unset optional keys are written as comments)."""
+    lines = []
+    for section, values in config.items():
+        lines.append(f"[{section}]")
+        for name, value in values.items():
+            doc = SCHEMA.get(section, {}).get(name)
+            comment = f"  # {doc.doc}" if doc is not None and doc.doc else ""
+            lines.append(f"# {name} = (unset){comment}" if value is None else f"{name} = {_toml_value(value)}{comment}")
+        lines.append("")
+    return "\n".join(lines)
