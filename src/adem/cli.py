@@ -1,0 +1,149 @@
+"""Command line: ``adem build | run | resume | analyze | plot | export``.
+
+Lengths given on the command line are in grain radii; everything written is SI.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+__all__ = ["main"]
+
+
+def _cmd_build(args) -> None:
+    from .build import porous_cuboid, save_body
+    from .model.material import Material
+
+    if os.path.exists(args.output) and not args.force:
+        raise SystemExit(f"adem build: {args.output} exists; use --force to replace it")
+    material = Material.silica(surface_energy=args.surface_energy)
+    body = porous_cuboid(args.length, args.width, args.filling, args.seed, material=material)
+    save_body(body, args.output)
+    print(f"{body.n} grains, filling factor {body.filling:.6f}, box {body.box.lx:.4e} × {body.box.ly:.4e} × "
+          f"{body.box.lz:.4e} m → {args.output}")
+
+
+def _cmd_run(args) -> None:
+    from .experiments.impact import start_run
+
+    results = start_run(args.config, args.out, force=args.force, progress=not args.quiet)
+    _summary(args.out, results)
+
+
+def _cmd_resume(args) -> None:
+    from .experiments.impact import resume_run
+
+    _summary(args.dir, resume_run(args.dir, progress=not args.quiet))
+
+
+def _cmd_analyze(args) -> None:
+    from .experiments.impact import analyze_run
+
+    _summary(args.dir, analyze_run(args.dir, plots=not args.no_plots))
+
+
+def _cmd_plot(args) -> None:
+    from .plots import plot_run
+
+    for path in plot_run(args.dir):
+        print(path)
+
+
+def _cmd_export(args) -> None:
+    from . import io
+    from .experiments import rundir
+
+    if os.path.isdir(args.source):
+        frames = [rundir.read_frame(p) for p in rundir.frame_paths(os.path.join(args.source, "frames"))]
+        if not frames:
+            raise SystemExit(f"adem export: {args.source} has no frames")
+        if args.format == "lammps-dump":
+            out = args.output or os.path.join(args.source, "frames.dump")
+            io.write_lammps_dump([f[2] for f in frames], out, steps=[f[0] for f in frames],
+                                 times=[f[1] for f in frames])
+        elif args.format == "vtk":
+            out = args.output or os.path.join(args.source, "vtk")
+            os.makedirs(out, exist_ok=True)
+            for step, _, state in frames:
+                io.write_vtk(state, os.path.join(out, f"frame_{step:012d}.vtk"))
+        else:
+            raise SystemExit("adem export: a run folder exports as lammps-dump or vtk")
+    else:
+        from .build import load_body
+
+        state = load_body(args.source).state
+        if args.format != "lammps-data":
+            raise SystemExit("adem export: a body file exports as lammps-data")
+        if not args.output:
+            raise SystemExit("adem export: --output is required for lammps-data")
+        out = args.output
+        io.write_lammps_data(state, out)
+    print(out)
+
+
+def _summary(run_dir: str, results: dict) -> None:
+    keys = ("n_grains", "length_ratio", "filling_initial", "filling_final", "fragment_fraction", "held_together",
+            "settled", "simulated_time", "steps", "grain_steps_per_second")
+    for k in keys:
+        if k in results:
+            print(f"{k:>24}: {results[k]}")
+    print(f"results: {os.path.join(run_dir, 'results.json')}\nplots:   {os.path.join(run_dir, 'plots')}")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="adem", description="Adhesive granular mechanics: porous aggregates "
+                                "and wall impacts (SI units; command-line lengths in grain radii).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    b = sub.add_parser("build", help="build a porous cuboid body and save it (HDF5)")
+    b.add_argument("--length", type=float, required=True, help="along z, in grain radii")
+    b.add_argument("--width", type=float, required=True, help="periodic x and y, in grain radii")
+    b.add_argument("--filling", type=float, required=True, help="target global filling factor")
+    b.add_argument("--seed", type=int, default=1)
+    b.add_argument("--surface-energy", type=float, default=0.025, help="γ [J/m²] (sets δ_eq of the bonds)")
+    b.add_argument("--output", required=True)
+    b.add_argument("--force", action="store_true", help="replace an existing output file")
+    b.set_defaults(func=_cmd_build)
+
+    r = sub.add_parser("run", help="run a wall-impact experiment from a TOML configuration")
+    r.add_argument("config")
+    r.add_argument("--out", required=True, help="run folder (must not exist or be empty, unless --force)")
+    r.add_argument("--force", action="store_true", help="replace an existing run folder")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("resume", help="continue a run from its last checkpoint")
+    s.add_argument("dir")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=_cmd_resume)
+
+    a = sub.add_parser("analyze", help="recompute every measurement from the saved frames")
+    a.add_argument("dir")
+    a.add_argument("--no-plots", action="store_true")
+    a.set_defaults(func=_cmd_analyze)
+
+    pl = sub.add_parser("plot", help="redraw the plots of a run folder")
+    pl.add_argument("dir")
+    pl.set_defaults(func=_cmd_plot)
+
+    e = sub.add_parser("export", help="export a run folder's frames or a body file for other codes")
+    e.add_argument("source", help="a run folder, or a body file from adem build")
+    e.add_argument("--format", required=True, choices=("lammps-dump", "vtk", "lammps-data"))
+    e.add_argument("--output")
+    e.set_defaults(func=_cmd_export)
+    return p
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        args.func(args)
+    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+        print(f"adem {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Scenarios built on the engine: the wall impact of model.md §5."""

@@ -1,0 +1,312 @@
+"""The wall-impact experiment of model.md §5–6, driven by a run folder.
+
+A porous slab (built, or read from ``aggregate.file``) is placed with its lowest grain
+``impact.gap`` radii above a monolayer of immobile wall grains whose tops are at z = 0,
+launched at −v ẑ, and run until the compaction wave has passed the whole body and the body
+has come to rest (or ``run.max_time``).  Everything goes to the run folder:
+
+    config.toml        the resolved configuration (every parameter, defaults included)
+    provenance.json    versions, git commit, threads, seed, host, start time
+    log.txt            what happened, with times
+    timeseries.csv     every ``observe_every`` steps: energies by channel [J], wall force [N],
+                       contacts, maximum overlap [m], wave-front position [m]
+    frames/            every ``frame_every`` steps: positions, velocities, angular velocities
+    checkpoints/       every ``checkpoint_every`` steps: the complete simulation state
+    final.h5           the final simulation state (adem.Simulation.load reads it)
+    status.json        running / finished, steps, wall-clock time, throughput
+    results.json       the measurements (see :func:`measure`)
+    plots/             PNG and PDF figures (adem.plots)
+"""
+from __future__ import annotations
+
+import datetime
+import glob
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from .. import __version__, analysis
+from ..build import grain_wall, load_body, porous_cuboid
+from ..io.config import dump_toml, load_config, material_from_config
+from ..simulation import Simulation
+from ..state import State
+from . import rundir
+
+__all__ = ["RunExistsError", "start_run", "resume_run", "analyze_run", "measure", "build_simulation"]
+
+ENERGY_COLUMNS = ["kinetic_translational", "kinetic_rotational", "elastic", "adhesive", "dissipated_normal",
+                  "dissipated_sliding", "dissipated_rolling", "dissipated_twisting", "total_energy"]
+COLUMNS = ["step", "time", *ENERGY_COLUMNS, "contacts", "max_overlap", "wall_force_z", "wave_front",
+           "top", "wave_passed"]
+
+
+class RunExistsError(FileExistsError):
+    """The run folder exists and holds files; pass force=True (--force) to replace it."""
+
+
+# ----------------------------------------------------------------------------- set-up
+def build_body(config: dict) -> State:
+    """The projectile: built by the porous builder, or read from ``aggregate.file``."""
+    agg = config["aggregate"]
+    material = material_from_config(config)
+    if agg["file"] is not None:
+        return load_body(agg["file"]).state
+    return porous_cuboid(agg["length"], agg["width"], agg["filling"], agg["seed"], material=material,
+                         max_failed_directions=agg["max_failed_directions"]).state
+
+
+def build_simulation(config: dict, body: State | None = None) -> Simulation:
+    """Body on the wall, launched towards it: the state at t = 0 of the experiment."""
+    material = material_from_config(config)
+    body = build_body(config) if body is None else body
+    radius = float(body.radii.max())
+    positions = body.positions.copy()
+    positions[:, 2] += config["impact"]["gap"] * radius + radius - float(np.min(body.positions[:, 2]))
+    body = State(positions, body.radii, body.box, densities=body.densities, ids=body.ids)
+    wall = grain_wall(body.box, config["impact"]["wall_lattice"], material=material)
+    threads = config["run"]["threads"] or None
+    sim = Simulation(body, material, config["run"]["dt"], wall=wall, skin=config["run"]["skin"] * material.radius,
+                     threads=threads)
+    sim.launch((0.0, 0.0, -config["impact"]["velocity"]))
+    return sim
+
+
+def impact_energy(state: State, velocity: float) -> float:
+    """Kinetic energy of the projectile before impact, 1/2 M v² [J]."""
+    return 0.5 * float(np.sum(state.masses[~state.immobile])) * velocity**2
+
+
+# ----------------------------------------------------------------------------- observation
+def observe(sim: Simulation, config: dict) -> dict:
+    """One time-series row: energies, wall force, contacts and the wave front."""
+    obs = sim.observables()
+    s = sim.state
+    mobile = ~s.immobile
+    v_imp = -config["impact"]["velocity"]
+    thickness = config["analysis"]["slice_thickness"] * float(s.radii.max())
+    edges, vz = analysis.velocity_profile(s.positions[mobile], s.velocities[mobile], thickness)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    front = analysis.wave_front(centres, vz, v_imp, config["analysis"]["wave_threshold"])
+    occupied = np.flatnonzero(np.isfinite(vz))
+    passed = bool(np.isfinite(front) and occupied.size and front >= centres[occupied[-1]])
+    row = {k: obs[k] for k in ENERGY_COLUMNS}
+    row.update(step=sim.step, time=sim.time, contacts=obs["contacts"], max_overlap=obs["max_overlap"],
+               wall_force_z=obs["wall_force"][2], wave_front=front,
+               top=float(np.max(s.positions[mobile, 2])), wave_passed=float(passed))
+    return row
+
+
+def is_settled(row: dict, e_impact: float, config: dict) -> bool:
+    """The wave has run through the whole body and its kinetic energy has fallen below
+    ``run.settle_energy_fraction`` of the impact energy."""
+    kinetic = row["kinetic_translational"] + row["kinetic_rotational"]
+    return bool(row["wave_passed"]) and kinetic < config["run"]["settle_energy_fraction"] * e_impact
+
+
+# ----------------------------------------------------------------------------- run folder
+def _log(run_dir: str, message: str) -> None:
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    with open(os.path.join(run_dir, "log.txt"), "a") as fh:
+        fh.write(f"{stamp} {message}\n")
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _provenance(config: dict, sim: Simulation) -> dict:
+    import numba
+
+    return {"adem_version": __version__, "git_commit": _git_commit(), "numba_version": numba.__version__,
+            "numpy_version": np.__version__, "python": sys.version.split()[0], "platform": platform.platform(),
+            "host": platform.node(), "threads": sim.threads, "threading_layer": os.environ.get("NUMBA_THREADING_LAYER"),
+            "seed": config["aggregate"]["seed"], "n_grains": len(sim.state),
+            "started": datetime.datetime.now().isoformat(timespec="seconds")}
+
+
+def _checkpoint_dir(run_dir: str) -> str:
+    return os.path.join(run_dir, "checkpoints")
+
+
+def _save_checkpoint(run_dir: str, sim: Simulation, keep: int = 2) -> None:
+    directory = _checkpoint_dir(run_dir)
+    os.makedirs(directory, exist_ok=True)
+    sim.save(os.path.join(directory, f"step_{sim.step:012d}.h5"))
+    for old in sorted(glob.glob(os.path.join(directory, "step_*.h5")))[:-keep]:
+        os.remove(old)
+
+
+def _latest_checkpoint(run_dir: str) -> Simulation:
+    """The newest checkpoint that loads; a truncated or corrupt one is skipped (and logged)."""
+    for path in sorted(glob.glob(os.path.join(_checkpoint_dir(run_dir), "step_*.h5")), reverse=True):
+        try:
+            return Simulation.load(path)
+        except (ValueError, OSError, KeyError) as exc:
+            _log(run_dir, f"checkpoint {os.path.basename(path)} unusable ({exc}); trying the previous one")
+    raise FileNotFoundError(f"{run_dir}: no usable checkpoint to resume from")
+
+
+def start_run(config_path: str, run_dir: str, force: bool = False, progress: bool = True) -> dict:
+    """Set up a new run folder from a configuration file and run it to the end."""
+    config = load_config(config_path)
+    if os.path.isdir(run_dir) and os.listdir(run_dir):
+        if not force:
+            raise RunExistsError(f"{run_dir} exists and is not empty; use --force to replace it")
+        shutil.rmtree(run_dir)
+    os.makedirs(run_dir, exist_ok=True)
+    rundir.atomic_write_text(os.path.join(run_dir, "config.toml"), dump_toml(config))
+    _log(run_dir, f"building the body and the wall ({config_path})")
+    sim = build_simulation(config)
+    rundir.write_json(os.path.join(run_dir, "provenance.json"), _provenance(config, sim))
+    _log(run_dir, f"{int(np.sum(~sim.state.immobile))} mobile + {int(np.sum(sim.state.immobile))} wall grains")
+    return _execute(run_dir, sim, config, progress, fresh=True)
+
+
+def resume_run(run_dir: str, progress: bool = True) -> dict:
+    """Continue a run from its newest usable checkpoint (bitwise as if never stopped)."""
+    config = load_config(os.path.join(run_dir, "config.toml"))
+    status_path = os.path.join(run_dir, "status.json")
+    if os.path.exists(status_path) and rundir.read_json(status_path).get("state") == "finished":
+        _log(run_dir, "resume: the run had already finished; re-analysing")
+        return analyze_run(run_dir)
+    sim = _latest_checkpoint(run_dir)
+    _log(run_dir, f"resuming from step {sim.step}")
+    rundir.truncate_timeseries(os.path.join(run_dir, "timeseries.csv"), sim.step)
+    rundir.drop_frames_after(os.path.join(run_dir, "frames"), sim.step)
+    return _execute(run_dir, sim, config, progress, fresh=False)
+
+
+def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh: bool) -> dict:
+    run = config["run"]
+    frames = os.path.join(run_dir, "frames")
+    e_impact = impact_energy(sim.state, config["impact"]["velocity"])
+    series = rundir.TimeSeries(os.path.join(run_dir, "timeseries.csv"), COLUMNS)
+    last: dict = {}
+
+    def record(s):
+        last.update(observe(s, config))
+        series.append(last)
+
+    sim.attach(record, every=run["observe_every"])
+    sim.attach(lambda s: rundir.write_frame(frames, s.step, s.time, s.state), every=run["frame_every"])
+    sim.attach(lambda s: _save_checkpoint(run_dir, s), every=run["checkpoint_every"])
+    if fresh:
+        record(sim)
+        rundir.write_frame(frames, 0, 0.0, sim.state)
+        _save_checkpoint(run_dir, sim)
+    else:
+        last.update(observe(sim, config))
+    total = int(math.ceil(run["max_time"] / sim.dt - 1e-9))
+    until = (lambda s: is_settled(last, e_impact, config)) if run["stop_when_settled"] else None
+    status_path = os.path.join(run_dir, "status.json")
+    rundir.write_json(status_path, {"state": "running", "step": sim.step})
+    t0 = time.perf_counter()
+    start_step = sim.step
+    try:
+        sim.run(max_steps=max(0, total - sim.step), until=until, check_every=run["observe_every"],
+                progress=progress)
+    except BaseException as exc:
+        _log(run_dir, f"stopped at step {sim.step}: {type(exc).__name__}: {exc}")
+        rundir.write_json(status_path, {"state": "failed", "step": sim.step, "error": str(exc)})
+        raise
+    finally:
+        series.close()
+    wall_clock = time.perf_counter() - t0
+    steps_here = sim.step - start_step
+    rundir.write_frame(frames, sim.step, sim.time, sim.state)
+    sim.save(os.path.join(run_dir, "final.h5"))
+    settled = is_settled(observe(sim, config), e_impact, config)
+    rundir.write_json(status_path, {
+        "state": "finished", "step": sim.step, "time": sim.time, "settled": settled,
+        "wall_clock_seconds": wall_clock,
+        "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None})
+    _log(run_dir, f"finished at step {sim.step} (t = {sim.time:.4e} s, settled: {settled})")
+    return analyze_run(run_dir)
+
+
+# ----------------------------------------------------------------------------- analysis
+def measure(initial: State, final: State, series: dict, config: dict) -> dict:
+    """Every measurement of model.md §6 from the states before and after impact and the time
+    series: lengths [m], filling factors, the linear profile fit, the wave, fragmentation."""
+    radius = float(final.radii.max())
+    thickness = config["analysis"]["slice_thickness"] * radius
+    area = final.box.area
+    out = {}
+    profiles = {}
+    for name, state in (("initial", initial), ("final", final)):
+        mobile = ~state.immobile
+        edges, phi = analysis.filling_profile(state.positions[mobile], state.radii[mobile], area, thickness)
+        length = analysis.body_length(edges, phi)
+        grain_volume = float(np.sum(4.0 / 3.0 * np.pi * state.radii[mobile] ** 3))
+        out[f"length_{name}"] = length
+        out[f"filling_{name}"] = analysis.global_filling(grain_volume, area, length)
+        profiles[name] = (edges, phi)
+        out[f"profile_{name}"] = {"z_edges": edges, "phi": phi}
+    out["length_ratio"] = out["length_final"] / out["length_initial"]
+    edges, phi = profiles["final"]
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    try:
+        fit = analysis.fit_linear_profile(centres, phi, radius, z_range=(0.0, out["length_final"] - 0.5 * thickness))
+        mean, mean_err = fit.mean_filling(out["length_final"])
+        out["profile_fit"] = {"phi_wall": fit.phi0, "phi_wall_error": fit.phi0_error, "slope_a": fit.a,
+                              "slope_a_error": fit.a_error, "mean_filling": mean, "mean_filling_error": mean_err,
+                              "slices": fit.line.n}
+    except ValueError as exc:  # too few slices in a very short body
+        out["profile_fit"] = {"error": str(exc)}
+    times, fronts = series.get("time", np.array([])), series.get("wave_front", np.array([]))
+    finite = np.isfinite(fronts)
+    wave = {"time": times[finite], "front": fronts[finite]}
+    if np.count_nonzero(finite) >= 2:
+        f, speed = analysis.wave_speed(times[finite], fronts[finite])
+        wave["speed"] = speed
+        if np.count_nonzero(finite) >= 3 and np.ptp(times[finite]) > 0:
+            line = analysis.linear_fit(times[finite], fronts[finite])
+            wave["mean_speed"], wave["mean_speed_error"] = line.slope, line.slope_error
+    out["wave"] = wave
+    frag = analysis.fragments(final.positions, final.radii, final.box, final.immobile)
+    out["fragment_fraction"] = frag.fraction_outside_largest
+    out["n_fragments"] = frag.n_fragments
+    out["held_together"] = frag.held_together
+    out["n_grains"] = int(np.sum(~final.immobile))
+    if series.get("total_energy") is not None and series["total_energy"].size:
+        e_impact = impact_energy(initial, config["impact"]["velocity"])
+        drift = series["total_energy"] - series["total_energy"][0]
+        out["energy"] = {"impact_energy": e_impact, "budget_error": float(np.max(np.abs(drift)) / e_impact),
+                         "final_kinetic_fraction": float((series["kinetic_translational"][-1]
+                                                          + series["kinetic_rotational"][-1]) / e_impact)}
+    return out
+
+
+def analyze_run(run_dir: str, plots: bool = True) -> dict:
+    """Recompute every measurement from the saved frames and time series; write
+    results.json (and the plots)."""
+    config = load_config(os.path.join(run_dir, "config.toml"))
+    paths = rundir.frame_paths(os.path.join(run_dir, "frames"))
+    if not paths:
+        raise FileNotFoundError(f"{run_dir}: no frames to analyse")
+    _, _, initial = rundir.read_frame(paths[0])
+    final_step, final_time, final = rundir.read_frame(paths[-1])
+    ts_path = os.path.join(run_dir, "timeseries.csv")
+    series = rundir.read_timeseries(ts_path) if os.path.exists(ts_path) else {}
+    results = measure(initial, final, series, config)
+    status_path = os.path.join(run_dir, "status.json")
+    status = rundir.read_json(status_path) if os.path.exists(status_path) else {}
+    results.update(settled=bool(status.get("settled", False)), simulated_time=final_time, steps=final_step,
+                   grain_steps_per_second=status.get("grain_steps_per_second"))
+    rundir.write_json(os.path.join(run_dir, "results.json"), results)
+    if plots:
+        from .. import plots as _plots
+
+        _plots.plot_run(run_dir)
+    return results

@@ -1,0 +1,140 @@
+"""Figures of a run folder (Matplotlib, PNG and PDF), drawn from its saved files only."""
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from . import analysis  # noqa: E402
+from .experiments import rundir  # noqa: E402
+from .io.config import load_config  # noqa: E402
+
+__all__ = ["plot_run"]
+
+UM = 1e6  # metres → micrometres on the axes
+
+
+def _save(fig, directory: str, name: str) -> list[str]:
+    os.makedirs(directory, exist_ok=True)
+    out = []
+    for ext in ("png", "pdf"):
+        path = os.path.join(directory, f"{name}.{ext}")
+        tmp = f"{path}.tmp.{ext}"
+        fig.savefig(tmp, dpi=130, bbox_inches="tight")
+        os.replace(tmp, path)
+        out.append(path)
+    plt.close(fig)
+    return out
+
+
+def filling_profiles(results: dict, radius: float, ax=None):
+    """φ(z) before and after impact, with the linear fit φ(0) − a z/R."""
+    fig, ax = (None, ax) if ax is not None else plt.subplots(figsize=(6, 4))
+    for name, style in (("initial", "C0"), ("final", "C3")):
+        p = results[f"profile_{name}"]
+        edges = np.asarray(p["z_edges"])
+        ax.stairs(p["phi"], edges * UM, color=style, label=f"{name}, Z = {results[f'length_{name}'] * UM:.1f} µm")
+    fit = results.get("profile_fit", {})
+    if "phi_wall" in fit:
+        z = np.linspace(0, results["length_final"], 50)
+        ax.plot(z * UM, fit["phi_wall"] - fit["slope_a"] * z / radius, "k--",
+                label=f"fit φ(0) = {fit['phi_wall']:.3f}, a = {fit['slope_a']:.2e}")
+    ax.set_xlabel("z above the wall [µm]")
+    ax.set_ylabel("filling factor φ")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def velocity_profiles(frames: list, thickness: float, v_impact: float, ax=None):
+    """Slice-averaged v_z(z) at the saved frames."""
+    fig, ax = (None, ax) if ax is not None else plt.subplots(figsize=(6, 4))
+    cmap = plt.get_cmap("viridis")
+    for k, (step, t, state) in enumerate(frames):
+        mobile = ~state.immobile
+        edges, vz = analysis.velocity_profile(state.positions[mobile], state.velocities[mobile], thickness)
+        ax.plot(0.5 * (edges[:-1] + edges[1:]) * UM, vz, color=cmap(k / max(1, len(frames) - 1)),
+                label=f"t = {t * 1e6:.2f} µs")
+    ax.axhline(v_impact, color="grey", lw=0.5)
+    ax.set_xlabel("z above the wall [µm]")
+    ax.set_ylabel("mean v_z [m/s]")
+    ax.legend(fontsize=6, ncol=2)
+    return fig
+
+
+def wave(results: dict):
+    """Wave-front position against time, and wave speed against position."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    w = results.get("wave", {})
+    t, front = np.asarray(w.get("time", [])), np.asarray(w.get("front", []))
+    a1.plot(t * 1e6, front * UM, ".-")
+    a1.set_xlabel("time [µs]")
+    a1.set_ylabel("wave front z [µm]")
+    if "speed" in w:
+        a2.plot(front * UM, w["speed"], ".")
+    a2.set_xlabel("wave front z [µm]")
+    a2.set_ylabel("wave speed V [m/s]")
+    return fig
+
+
+def snapshots(frames: list, v_impact: float):
+    """Side views (x–z) of the body coloured by v_z, like lab photographs."""
+    fig, axes = plt.subplots(1, len(frames), figsize=(3 * len(frames), 6), sharey=True, squeeze=False)
+    for ax, (step, t, state) in zip(axes[0], frames):
+        order = np.argsort(state.positions[:, 1])
+        p, v = state.positions[order], state.velocities[order]
+        sc = ax.scatter(p[:, 0] * UM, p[:, 2] * UM, c=v[:, 2], s=2, cmap="coolwarm",
+                        vmin=-abs(v_impact) * 1.5, vmax=abs(v_impact) * 0.5)
+        ax.set_title(f"t = {t * 1e6:.2f} µs", fontsize=9)
+        ax.set_xlabel("x [µm]")
+        ax.set_aspect("equal")
+    axes[0, 0].set_ylabel("z [µm]")
+    fig.colorbar(sc, ax=axes[0].tolist(), label="v_z [m/s]", shrink=0.6)
+    return fig
+
+
+def energy_budget(series: dict):
+    """Kinetic, elastic, adhesive and dissipated energies, and their sum, against time."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    t = series["time"] * 1e6
+    e0 = series["total_energy"][0]
+    kinetic = series["kinetic_translational"] + series["kinetic_rotational"]
+    ax.plot(t, kinetic, label="kinetic")
+    ax.plot(t, series["elastic"] - series["elastic"][0], label="elastic − initial")
+    ax.plot(t, series["adhesive"] - series["adhesive"][0], label="adhesive − initial")
+    for channel in ("normal", "sliding", "rolling", "twisting"):
+        ax.plot(t, series[f"dissipated_{channel}"], label=f"dissipated ({channel})")
+    ax.plot(t, series["total_energy"] - e0 + kinetic[0], "k--", label="total (shifted to kinetic at t=0)")
+    ax.set_xlabel("time [µs]")
+    ax.set_ylabel("energy [J]")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def _pick(paths: list, n: int) -> list:
+    if len(paths) <= n:
+        return paths
+    return [paths[int(round(k))] for k in np.linspace(0, len(paths) - 1, n)]
+
+
+def plot_run(run_dir: str) -> list[str]:
+    """Draw every figure of a run folder into ``run_dir/plots``; returns the files written."""
+    config = load_config(os.path.join(run_dir, "config.toml"))
+    results = rundir.read_json(os.path.join(run_dir, "results.json"))
+    paths = rundir.frame_paths(os.path.join(run_dir, "frames"))
+    out_dir = os.path.join(run_dir, "plots")
+    radius = config["material"]["radius"]
+    v_impact = -config["impact"]["velocity"]
+    written = _save(filling_profiles(results, radius), out_dir, "filling_profile")
+    frames = [rundir.read_frame(p) for p in _pick(paths, 8)]
+    written += _save(velocity_profiles(frames, config["analysis"]["slice_thickness"] * radius, v_impact),
+                     out_dir, "velocity_profiles")
+    written += _save(wave(results), out_dir, "wave")
+    written += _save(snapshots([rundir.read_frame(p) for p in _pick(paths, 4)], v_impact), out_dir, "snapshots")
+    ts = os.path.join(run_dir, "timeseries.csv")
+    if os.path.exists(ts):
+        written += _save(energy_budget(rundir.read_timeseries(ts)), out_dir, "energy")
+    return written
