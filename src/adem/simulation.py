@@ -17,6 +17,7 @@ import numpy as np
 
 from . import __version__
 from .engine import cpu, neighbors
+from .model import contact
 from .model.material import Material
 from .state import Box, State
 
@@ -105,7 +106,7 @@ class Simulation:
             self.step = 0
             self.rebuilds = 0
             self._g = _Grains(self.state, self.forces, self.torques, self.external_force, np.arange(n))
-            self._rebuild()
+            self._rebuild(close=False)
             self._check_initial_overlaps(max_initial_overlap)
             self._evaluate_forces()
         else:
@@ -134,15 +135,19 @@ class Simulation:
             raise ValueError(f"every must be a positive number of steps, got {every!r}")
         self._observers.append(_Observer(callback, every))
 
-    def _rebuild(self) -> None:
-        """Wrap into the box, re-order the grains in space, rebuild the pair list."""
+    def _rebuild(self, close: bool = True) -> None:
+        """Wrap into the box, re-order the grains in space, rebuild the pair list.  With
+        ``close``, the pairs of the old list first book the rest of their dissipated work."""
         g = self._g
         box = self.state.box
+        if close:
+            cpu.close_pairs(g.x, g.v, g.w, g.radii, *self._pairs, self.params, self._memory, self._acc, self.dt)
         neighbors.wrap_positions(g.x, g.images, box.lx, box.ly)
         g.permute(neighbors.spatial_order(g.x, g.radii, box.lx, box.ly, self.skin))
         self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
         self._x_ref = g.x.copy()
         self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
+        self._memory = np.zeros((len(self._pairs[0]), contact.N_MEMORY))
         self.rebuilds += 1
 
     def _check_initial_overlaps(self, fraction: float) -> None:
@@ -164,7 +169,7 @@ class Simulation:
         g = self._g
         self._set_threads()
         bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
-                                  self._bounds, self.params, self._fbuf, self._tbuf, self._chunk_acc, self._acc,
+                                  self._bounds, self.params, self._memory, self._fbuf, self._tbuf, self._chunk_acc, self._acc,
                                   self.max_overlap)
         g.pull(self.state, self.forces, self.torques)
         if bad:
@@ -174,7 +179,7 @@ class Simulation:
         """Take up changes the user made to ``state`` or ``external_force`` between runs."""
         if self._g.differs(self.state, self.external_force):
             self._g = _Grains(self.state, self.forces, self.torques, self.external_force, self._g.order)
-            self._rebuild()
+            self._rebuild(close=False)
             self._evaluate_forces()
 
     def _set_threads(self) -> None:
@@ -233,7 +238,7 @@ class Simulation:
             completed, status = cpu.advance(
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
                 g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
-                self.params, self._fbuf, self._tbuf, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
+                self.params, self._memory, self._fbuf, self._tbuf, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:
@@ -252,12 +257,13 @@ class Simulation:
 
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
-                    bounds=self._bounds, step=self.step)
+                    bounds=self._bounds, memory=self._memory.copy(), step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
         self._g = snap["grains"]
         self._acc[:] = snap["acc"]
         self._pairs, self._x_ref, self._bounds = snap["pairs"], snap["x_ref"], snap["bounds"]
+        self._memory = snap["memory"]
         self.step = snap["step"]
         self._g.pull(self.state, self.forces, self.torques)
         self._fbuf[:] = 0.0
@@ -296,7 +302,7 @@ class Simulation:
                 h.create_dataset(f"state/{name}", data=arr)
             for name, arr in (("forces", self.forces), ("torques", self.torques),
                               ("external_force", self.external_force), ("acc", self._acc),
-                              ("x_ref", self._x_ref), ("order", self._g.order)):
+                              ("x_ref", self._x_ref), ("order", self._g.order), ("pair_memory", self._memory)):
                 h.create_dataset(f"sim/{name}", data=arr)
             for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), self._pairs):
                 h.create_dataset(f"sim/{name}", data=arr)
@@ -347,6 +353,7 @@ class Simulation:
         self._x_ref = np.ascontiguousarray(ck["x_ref"])
         self._pairs = tuple(np.ascontiguousarray(ck[k]) for k in ("pair_i", "pair_j", "shift_x", "shift_y"))
         self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
+        self._memory = np.ascontiguousarray(ck["pair_memory"])
         self.step = ck["step"]
         self.rebuilds = ck["rebuilds"]
 

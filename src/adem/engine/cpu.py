@@ -14,10 +14,12 @@ from numba import njit, prange
 
 from ..model import contact
 
-_pair = njit(cache=True, inline="always")(contact.pair_interaction)
+# The contact law's plain functions, compiled in place so that they call each other compiled.
 for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
-              "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque"):
+              "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion"):
     setattr(contact, _name, njit(cache=True, inline="always")(getattr(contact, _name)))
+_pair = njit(cache=True, inline="always")(contact.pair_interaction)
+_closing = njit(cache=True, inline="always")(contact.closing_power)
 
 # status codes returned by advance()
 OK = 0
@@ -61,7 +63,7 @@ def kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max):
 
 
 @njit(cache=True, parallel=True)
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, overlap_limit):
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, overlap_limit):
     """Contact forces and torques of every listed pair into the per-chunk buffers, and the
     per-chunk energies, powers, wall force and overlap statistics into ``chunk_acc``
     (slot 11: the largest δ − overlap_limit · min(R_i, R_j), positive when exceeded)."""
@@ -90,12 +92,18 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf
             ri = radius[i]
             rj = radius[j]
             rs = ri + rj
-            if dx * dx + dy * dy + dz * dz >= rs * rs:
+            if g[k, 8] == 0.0 and dx * dx + dy * dy + dz * dz >= rs * rs:
                 continue
             (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
              el, ad, pw_n, pw_s, pw_r, pw_w, delta) = _pair(
                 dx, dy, dz, ri, rj, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p)
+                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k)
+            p_n += pw_n
+            p_s += pw_s
+            p_r += pw_r
+            p_w += pw_w
+            if delta == 0.0:
+                continue
             fb[i, 0] += fx
             fb[i, 1] += fy
             fb[i, 2] += fz
@@ -118,10 +126,6 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf
                 wfz -= fz
             e_el += el
             e_ad += ad
-            p_n += pw_n
-            p_s += pw_s
-            p_r += pw_r
-            p_w += pw_w
             n_contact += 1
             ov_max = max(ov_max, delta)
             excess_max = max(excess_max, delta - overlap_limit * min(ri, rj))
@@ -227,11 +231,11 @@ def _collect(chunk_acc, acc, dt):
 
 
 @njit(cache=True)
-def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p,
+def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g,
                     fbuf, tbuf, chunk_acc, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force."""
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, overlap_limit)
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, overlap_limit)
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
     return gather_kick(0.0, v, w, f, t, f_ext, zero, zero, fbuf, tbuf)
@@ -239,7 +243,7 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, boun
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, chunk_max, acc,
+            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, chunk_max, acc,
             overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
@@ -256,7 +260,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
         if kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, fbuf, tbuf, chunk_acc, overlap_limit)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, overlap_limit)
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
@@ -270,6 +274,22 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
             if force_rebuild or disp2 > limit2:
                 return s + 1, NEEDS_REBUILD
     return nsteps, OK
+
+
+@njit(cache=True)
+def close_pairs(x, v, w, radius, pi, pj, sx, sy, p, g, acc, dt):
+    """Book the second half of the last dissipated work of every pair of a list about to be
+    replaced (at the present positions and half-step velocities), into ``acc``."""
+    for k in range(pi.shape[0]):
+        i = pi[k]
+        j = pj[k]
+        pw = _closing(x[j, 0] + sx[k] - x[i, 0], x[j, 1] + sy[k] - x[i, 1], x[j, 2] - x[i, 2], radius[i], radius[j],
+                      v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
+                      w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k)
+        acc[DISS_NORMAL] += pw[0] * dt
+        acc[DISS_SLIDING] += pw[1] * dt
+        acc[DISS_ROLLING] += pw[2] * dt
+        acc[DISS_TWISTING] += pw[3] * dt
 
 
 @njit(cache=True, parallel=True)

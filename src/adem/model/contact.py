@@ -15,12 +15,21 @@ Parameter vector ``p`` (float64 array) used by :func:`pair_interaction`:
     p[6] η_r    rolling damping                      [kg m²/s]
     p[7] η_w    twisting damping                     [kg m²/s]
     p[8] lever  0: torque lever arm R_i (model.md);  1: distance to the contact point R_i − δ/2
+
+Dissipated energy.  With velocity Verlet the force F_k evaluated at step k (from the
+half-step velocities u_{k−1/2}) acts through two half kicks whose exact work is
+F_k · v_k Δt, and v_k = (u_{k−1/2} + u_{k+1/2}) / 2.  So each pair keeps the dissipative
+"forces" G_k of its last evaluation (``g``, see :data:`N_MEMORY`) and every evaluation
+adds ½ (G_k + G_{k−1}) · u_{k−1/2} Δt per channel: the work each viscous or frictional
+term really did on the grains, even when the damping relaxes a motion in a few steps.
 """
 from __future__ import annotations
 
 import math
 
 N_PARAMS = 9
+# per-pair memory g[k, :]: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
+N_MEMORY = 9
 
 
 def reduced_radius(ri, rj):
@@ -49,17 +58,14 @@ def elastic_energy(delta, a, modulus):
 
 
 def regularised_friction(ux, uy, uz, eta, cap):
-    """−û · min(η |u|, cap) and its dissipated power min(η|u|, cap)·|u|.
-
-    The viscously regularised constant friction shared by sliding (u = v_t, force) and
-    rolling (u = ω_r, torque).  The viscous branch needs no square root.
-    """
+    """−û · min(η |u|, cap): the viscously regularised constant friction shared by sliding
+    (u = v_t, a force) and rolling (u = ω_r, a torque).  The viscous branch needs no
+    square root."""
     u2 = ux * ux + uy * uy + uz * uz
     if eta * eta * u2 <= cap * cap:
-        return -eta * ux, -eta * uy, -eta * uz, eta * u2
-    speed = math.sqrt(u2)
-    s = -cap / speed
-    return s * ux, s * uy, s * uz, cap * speed
+        return -eta * ux, -eta * uy, -eta * uz
+    s = -cap / math.sqrt(u2)
+    return s * ux, s * uy, s * uz
 
 
 def sliding_limit(a, shear_modulus):
@@ -78,51 +84,33 @@ def twisting_limit(a, shear_modulus):
 
 
 def twisting_torque(omega_w, eta, cap):
-    """Scalar twisting torque on i along n, −sgn(ω_w) min(η|ω_w|, cap), and its power."""
+    """Scalar twisting torque on i along n: −sgn(ω_w) min(η|ω_w|, cap) [N m]."""
     mag = min(eta * abs(omega_w), cap)
     if omega_w > 0.0:
-        return -mag, mag * omega_w
+        return -mag
     if omega_w < 0.0:
-        return mag, -mag * omega_w
-    return 0.0, 0.0
+        return mag
+    return 0.0
 
 
-def pair_interaction(dx, dy, dz, ri, rj,
-                     vix, viy, viz, vjx, vjy, vjz,
-                     wix, wiy, wiz, wjx, wjy, wjz, p):
-    """Everything one contact does, for centres separated by (dx, dy, dz) = x_j − x_i.
+def relative_motion(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, lever):
+    """Contact geometry and relative motion of a pair, x_j − x_i = (dx, dy, dz).
 
-    Returns a tuple of 16 floats:
-    force on i (3) [N], torque on i (3) [N m], torque on j (3) [N m] (the force on j is
-    minus the force on i), elastic energy, adhesive energy [J], dissipated power of the
-    normal damping, sliding, rolling and twisting channels [W], and the overlap δ [m].
-    All zero when δ ≤ 0.
+    Returns (δ, n (3), v_n, v_t (3), ω_r (3), ω_w, l_i, l_j): overlap [m], unit normal
+    from i to j, normal rate dδ/dt [m/s], tangential velocity of the contact point of i
+    against j [m/s], relative rolling rotation and twisting rate [rad/s], and the torque
+    lever arms [m] (R_i, or R_i − δ/2 with lever = 1).
     """
     d = math.sqrt(dx * dx + dy * dy + dz * dz)
     delta = ri + rj - d
-    if delta <= 0.0:
-        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     inv_d = 1.0 / d
     nx = dx * inv_d
     ny = dy * inv_d
     nz = dz * inv_d
-    r_red = reduced_radius(ri, rj)
-    a = math.sqrt(r_red * delta)
-    modulus = p[0]
-    shear = p[1]
-
-    # normal: −F_n n on i
     v_n = (vix - vjx) * nx + (viy - vjy) * ny + (viz - vjz) * nz
-    f_el, f_damp = normal_force(delta, v_n, a, modulus, p[2])
-    f_adh = pull_off_force(r_red, p[3])
-    fn = f_el + f_damp - f_adh
-    fx = -fn * nx
-    fy = -fn * ny
-    fz = -fn * nz
-
-    # sliding at the contact point
-    li = ri - 0.5 * delta * p[8]
-    lj = rj - 0.5 * delta * p[8]
+    half_overlap = 0.5 * max(delta, 0.0) * lever
+    li = ri - half_overlap
+    lj = rj - half_overlap
     sx = li * wix + lj * wjx
     sy = li * wiy + lj * wjy
     sz = li * wiz + lj * wjz
@@ -130,30 +118,84 @@ def pair_interaction(dx, dy, dz, ri, rj,
     vry = viy - vjy + sz * nx - sx * nz
     vrz = viz - vjz + sx * ny - sy * nx
     vrn = vrx * nx + vry * ny + vrz * nz
-    ftx, fty, ftz, p_slide = regularised_friction(
-        vrx - vrn * nx, vry - vrn * ny, vrz - vrn * nz, p[5], sliding_limit(a, shear))
-    fx += ftx
-    fy += fty
-    fz += ftz
-    cx = ny * ftz - nz * fty  # n × F_t
-    cy = nz * ftx - nx * ftz
-    cz = nx * fty - ny * ftx
-
-    # rolling and twisting from the relative rotation
     wx = wix - wjx
     wy = wiy - wjy
     wz = wiz - wjz
     ww = wx * nx + wy * ny + wz * nz
-    trx, try_, trz, p_roll = regularised_friction(
-        wx - ww * nx, wy - ww * ny, wz - ww * nz, p[6], rolling_limit(f_adh, p[4]))
-    tw, p_twist = twisting_torque(ww, p[7], twisting_limit(a, shear))
+    return (delta, nx, ny, nz, v_n, vrx - vrn * nx, vry - vrn * ny, vrz - vrn * nz,
+            wx - ww * nx, wy - ww * ny, wz - ww * nz, ww, li, lj)
 
-    tix = li * cx + trx + tw * nx
-    tiy = li * cy + try_ + tw * ny
-    tiz = li * cz + trz + tw * nz
-    tjx = lj * cx - trx - tw * nx
-    tjy = lj * cy - try_ - tw * ny
-    tjz = lj * cz - trz - tw * nz
-    return (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
-            elastic_energy(delta, a, modulus), -f_adh * delta,
-            f_damp * v_n, p_slide, p_roll, p_twist, delta)
+
+def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p, g, k):
+    """The second half ½ G_prev · u_now [W] of a pair's last dissipated work, per channel
+    (normal, sliding, rolling, twisting), for a pair leaving the list at a rebuild."""
+    if g[k, 8] == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
+        dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p[8])
+    return (0.5 * g[k, 0] * v_n, 0.5 * (g[k, 1] * vtx + g[k, 2] * vty + g[k, 3] * vtz),
+            0.5 * (g[k, 4] * wrx + g[k, 5] * wry + g[k, 6] * wrz), 0.5 * g[k, 7] * ww)
+
+
+def pair_interaction(dx, dy, dz, ri, rj,
+                     vix, viy, viz, vjx, vjy, vjz,
+                     wix, wiy, wiz, wjx, wjy, wjz, p, g, k):
+    """Everything one contact does, for centres separated by (dx, dy, dz) = x_j − x_i.
+
+    ``g[k]`` is the pair's memory of its last evaluation (module docs); it is read and
+    overwritten.  Returns a tuple of 16 floats: force on i (3) [N], torque on i (3) [N m],
+    torque on j (3) [N m] (the force on j is minus the force on i), elastic energy,
+    adhesive energy [J], dissipated power of the normal damping, sliding, rolling and
+    twisting channels [W], and the overlap max(δ, 0) [m].  Forces and energies are zero
+    for δ ≤ 0; a contact that has just opened still books the second half of its last work.
+    """
+    if g[k, 8] == 0.0 and dx * dx + dy * dy + dz * dz >= (ri + rj) * (ri + rj):
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
+        dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p[8])
+    fx = fy = fz = 0.0
+    tix = tiy = tiz = tjx = tjy = tjz = 0.0
+    e_el = e_ad = 0.0
+    f_damp = ftx = fty = ftz = trx = try_ = trz = tw = 0.0
+    touching = delta > 0.0
+    if touching:
+        modulus = p[0]
+        shear = p[1]
+        r_red = reduced_radius(ri, rj)
+        a = math.sqrt(r_red * delta)
+        f_el, f_damp = normal_force(delta, v_n, a, modulus, p[2])
+        f_adh = pull_off_force(r_red, p[3])
+        fn = f_el + f_damp - f_adh
+        ftx, fty, ftz = regularised_friction(vtx, vty, vtz, p[5], sliding_limit(a, shear))
+        fx = -fn * nx + ftx
+        fy = -fn * ny + fty
+        fz = -fn * nz + ftz
+        cx = ny * ftz - nz * fty  # n × F_t
+        cy = nz * ftx - nx * ftz
+        cz = nx * fty - ny * ftx
+        trx, try_, trz = regularised_friction(wrx, wry, wrz, p[6], rolling_limit(f_adh, p[4]))
+        tw = twisting_torque(ww, p[7], twisting_limit(a, shear))
+        tix = li * cx + trx + tw * nx
+        tiy = li * cy + try_ + tw * ny
+        tiz = li * cz + trz + tw * nz
+        tjx = lj * cx - trx - tw * nx
+        tjy = lj * cy - try_ - tw * ny
+        tjz = lj * cz - trz - tw * nz
+        e_el = elastic_energy(delta, a, modulus)
+        e_ad = -f_adh * delta
+
+    # dissipated power: ½ (G_now + G_prev) · u_now per channel, then remember G_now
+    p_n = 0.5 * (f_damp + g[k, 0]) * v_n
+    p_s = -0.5 * ((ftx - g[k, 1]) * vtx + (fty - g[k, 2]) * vty + (ftz - g[k, 3]) * vtz)
+    p_r = -0.5 * ((trx - g[k, 4]) * wrx + (try_ - g[k, 5]) * wry + (trz - g[k, 6]) * wrz)
+    p_w = -0.5 * (tw - g[k, 7]) * ww
+    g[k, 0] = f_damp
+    g[k, 1] = -ftx
+    g[k, 2] = -fty
+    g[k, 3] = -ftz
+    g[k, 4] = -trx
+    g[k, 5] = -try_
+    g[k, 6] = -trz
+    g[k, 7] = -tw
+    g[k, 8] = 1.0 if touching else 0.0
+    return (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, e_el, e_ad, p_n, p_s, p_r, p_w, max(delta, 0.0))
