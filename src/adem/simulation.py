@@ -26,6 +26,14 @@ __all__ = ["Simulation", "SimulationUnstable"]
 LEVER_ARMS = {"radius": 0.0, "contact": 1.0}
 
 
+GRAINS_PER_THREAD = 5000
+
+
+def default_threads(n_grains: int) -> int:
+    """One thread per GRAINS_PER_THREAD grains, at least one, at most all cores."""
+    return max(1, min(numba.config.NUMBA_NUM_THREADS, n_grains // GRAINS_PER_THREAD))
+
+
 class SimulationUnstable(RuntimeError):
     """The integration blew up (non-finite force or an overlap beyond the allowed fraction).
     The simulation's state has been restored to the last good one."""
@@ -45,8 +53,9 @@ class Simulation:
     material : Material (default silica).  dt : time step [s].
     skin : Verlet skin [m] (default 0.1 R); the list is rebuilt when a grain has moved
         more than skin/2 since the last build.
-    threads : Numba threads (default: all); also fixes the number of work chunks, and
-        results are bitwise reproducible for a given chunk count.
+    threads : Numba threads (default: one per 5000 grains, at most all cores; below that
+        the per-step synchronisation costs more than a second thread gains); also fixes
+        the number of work chunks, and results are bitwise reproducible for a given count.
     lever_arm : "radius" (model.md: torques with lever R_i) or "contact" (R_i − δ/2, the
         distance to the contact point, which conserves angular momentum exactly).
     max_initial_overlap : a ValueError is raised if two grains start overlapping by more
@@ -79,7 +88,7 @@ class Simulation:
         self.skin = 0.1 * self.material.radius if skin is None else float(skin)
         if not (math.isfinite(self.skin) and self.skin > 0):
             raise ValueError(f"skin must be a length > 0 m, got {skin!r}")
-        self.threads = int(threads) if threads is not None else numba.config.NUMBA_NUM_THREADS
+        self.threads = int(threads) if threads is not None else default_threads(len(self.state))
         if not 1 <= self.threads <= numba.config.NUMBA_NUM_THREADS:
             raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {threads!r}")
         self.lever_arm = lever_arm

@@ -18,16 +18,22 @@ FRAME_PATTERN = "frame_{step:012d}.h5"
 
 
 def atomic_write_text(path: str, text: str) -> None:
+    """Write a whole file or nothing: a failure leaves any earlier file at ``path`` intact."""
     tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def write_json(path: str, data) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_jsonable) + "\n")
+    text = json.dumps(data, indent=2, sort_keys=False, default=_jsonable) + "\n"
+    atomic_write_text(path, text)
 
 
 def read_json(path: str):

@@ -112,8 +112,10 @@ def _check_value(where: str, key: Key, value):
 
 
 def _kind_name(kinds) -> str:
-    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
-    return " or ".join(dict.fromkeys(names[k] for k in kinds))
+    if float in kinds:
+        return "a number"
+    names = {int: "an integer", str: "a string", bool: "true or false"}
+    return " or ".join(names[k] for k in kinds)
 
 
 def resolve_config(raw: dict, source: str = "config") -> dict:
