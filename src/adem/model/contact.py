@@ -30,6 +30,7 @@ import math
 N_PARAMS = 9
 # per-pair memory g[k, :]: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
 N_MEMORY = 9
+_ONE_THIRD_PI = 1.0 / (3.0 * math.pi)
 
 
 def reduced_radius(ri, rj):
@@ -80,7 +81,7 @@ def rolling_limit(f_adh, rolling_length):
 
 def twisting_limit(a, shear_modulus):
     """D_t = 1/3 G a³ / π [N m]."""
-    return shear_modulus * a * a * a / (3.0 * math.pi)
+    return shear_modulus * a * a * a * _ONE_THIRD_PI
 
 
 def twisting_torque(omega_w, eta, cap):
