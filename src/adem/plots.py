@@ -86,8 +86,8 @@ def snapshots(frames: list, v_impact: float):
     for ax, (step, t, state) in zip(axes[0], frames):
         order = np.argsort(state.positions[:, 1])
         p, v = state.positions[order], state.velocities[order]
-        sc = ax.scatter(p[:, 0] * UM, p[:, 2] * UM, c=v[:, 2], s=2, cmap="coolwarm",
-                        vmin=-abs(v_impact) * 1.5, vmax=abs(v_impact) * 0.5)
+        norm = matplotlib.colors.TwoSlopeNorm(vcenter=0.0, vmin=-1.2 * abs(v_impact), vmax=0.5 * abs(v_impact))
+        sc = ax.scatter(p[:, 0] * UM, p[:, 2] * UM, c=v[:, 2], s=2, cmap="coolwarm", norm=norm)
         ax.set_title(f"t = {t * 1e6:.2f} µs", fontsize=9)
         ax.set_xlabel("x [µm]")
         ax.set_aspect("equal")
