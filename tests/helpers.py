@@ -56,12 +56,15 @@ def square_wall(box, z_top, material=SILICA):
 def impact_setup(n_body, rng, speed, cells=8, gap=0.02, material=SILICA):
     """A tree aggregate of ``n_body`` grains above a square grain wall in a box of
     ``cells`` × 2R per side, moving at −speed ẑ with its lowest grain ``gap`` R above the
-    wall.  Returns the State (body first, then the wall)."""
+    wall grain right under it.  Returns the State (body first, then the wall)."""
     radius = material.radius
     box = adem.Box(cells * 2 * radius, cells * 2 * radius)
     body = tree_aggregate(n_body, rng, material, center=(box.lx / 2, box.ly / 2, 0.0))
     wall = square_wall(box, z_top=0.0, material=material)
     body[:, 2] += -body[:, 2].min() + radius * (1.0 + gap)
+    low = np.argmin(body[:, 2])  # put the lowest grain right above a wall grain: prompt impact
+    body[:, :2] += wall.positions[np.argmin(np.linalg.norm(wall.positions[:, :2] - body[low, :2], axis=1)), :2] \
+        - body[low, :2]
     vel = np.tile([0.0, 0.0, -speed], (n_body, 1))
     body_state = adem.State(body, radius, box, velocities=vel, densities=material.density)
     return adem.State.concatenate([body_state, wall])
@@ -96,7 +99,37 @@ def angular_momentum(state, origin):
     return orbital + spin
 
 
-def net_torque(state, forces, torques, origin):
-    """Σ (x_i − origin) × F_i + τ_i of the engine's last force evaluation."""
-    x = state.unwrapped_positions() - origin
-    return np.sum(np.cross(x, forces), axis=0) + np.sum(torques, axis=0)
+# a fixed, non-axis-aligned line of centres, so that sign errors in any component show
+PAIR_BOX = adem.Box(8 * 2 * R, 8 * 2 * R)
+N_HAT = np.array([1.0, 0.3, 0.2]) / np.linalg.norm([1.0, 0.3, 0.2])
+T_HAT = np.cross(N_HAT, [0.0, 0.0, 1.0]) / np.linalg.norm(np.cross(N_HAT, [0.0, 0.0, 1.0]))
+
+
+def colliding_pair(speed, impact_parameter=0.0, spins=None, radii=(R, R), densities=2000.0,
+                   approach_steps=20.5, dt=DT, box=PAIR_BOX, center=None):
+    """Two grains approaching each other along N_HAT with relative speed ``speed`` [m/s];
+    ``impact_parameter`` b in units of R_i + R_j (offset along T_HAT); they touch after
+    about ``approach_steps`` steps (a half-integer, so that no step lands on δ ≈ 0, where
+    the contact would open or not by round-off).  ``spins``: (2, 3) angular velocities [rad/s]."""
+    ri, rj = radii
+    s = ri + rj
+    c = np.array([box.lx / 2, box.ly / 2, 4 * R]) if center is None else np.asarray(center, dtype=float)
+    along = s * np.sqrt(1.0 - impact_parameter**2) + speed * approach_steps * dt
+    x = np.array([c - along / 2 * N_HAT - impact_parameter * s / 2 * T_HAT,
+                  c + along / 2 * N_HAT + impact_parameter * s / 2 * T_HAT])
+    v = np.array([speed / 2 * N_HAT, -speed / 2 * N_HAT])
+    w = np.zeros((2, 3)) if spins is None else np.asarray(spins, dtype=float)
+    return adem.State(x, [ri, rj], box, velocities=v, angular_velocities=w, densities=densities)
+
+
+def bonded_pair(direction=N_HAT, radii=(R, R), material=SILICA, overlap_=None, box=PAIR_BOX, center=None,
+                velocities=None, angular_velocities=None):
+    """Two grains at the equilibrium overlap (or ``overlap_`` [m]) along ``direction``."""
+    ri, rj = radii
+    delta = equilibrium_overlap_brentq(material, ri, rj) if overlap_ is None else overlap_
+    n = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    c = np.array([box.lx / 2, box.ly / 2, 4 * R]) if center is None else np.asarray(center, dtype=float)
+    d = ri + rj - delta
+    x = np.array([c - d / 2 * n, c + d / 2 * n])
+    return adem.State(x, [ri, rj], box, velocities=velocities, angular_velocities=angular_velocities,
+                      densities=material.density)

@@ -76,8 +76,10 @@ def contact(r, ri, rj, vi, vj, wi, wj, c: Constants):
     """Everything one contact does; ``r`` = x_j − x_i (minimum image already applied).
 
     Returns None when δ ≤ 0, else a dict: F_i (force on i; j gets −F_i), T_i, T_j (torques),
-    F_t (tangential force on i), n, delta, a, elastic, adhesive energies [J] and the
-    dissipated powers normal, sliding, rolling, twisting [W] (each ≥ 0).
+    the dissipative parts F_t (sliding force on i), T_r, T_w (rolling, twisting torque on
+    i), f_damping (viscoelastic normal force), the geometry n, d, delta, a, li, lj, v_n,
+    the elastic and adhesive energies [J], and the instantaneous dissipated powers normal,
+    sliding, rolling, twisting at the given velocities [W] (each ≥ 0).
     """
     r = np.asarray(r, dtype=float)
     d = math.sqrt(float(np.dot(r, r)))
@@ -140,10 +142,21 @@ def _capped(u, eta, cap):
     return -u / speed * min(eta * speed, cap)
 
 
+CHANNELS = ("normal", "sliding", "rolling", "twisting")
+
+
 class ReferenceSystem:
     """A few grains integrated exactly as model.md §3 says (unwrapped coordinates).
 
-    positions are kept unwrapped; pair vectors use the minimum image in x and y.
+    Positions are kept unwrapped; pair vectors use the minimum image in x and y.
+
+    Dissipated energy is booked as the work that each dissipative term really does on the
+    grains in the discrete scheme: the generalized forces G_k of a channel (its part of
+    every grain's force and torque) act through two half kicks, from u_{k−1/2} to v_k and
+    from v_k to u_{k+1/2}, and the work of a kick is G · (mean velocity of the kick) Δt/2.
+    So kinetic + elastic + adhesive + dissipated changes only by the integration error of
+    the conservative forces.  (The first evaluation, at the full-step input velocities,
+    has only its second half kick.)
     """
 
     def __init__(self, positions, radii, box, constants: Constants, dt: float, *, velocities=None,
@@ -163,9 +176,10 @@ class ReferenceSystem:
         self.c = constants
         self.dt = float(dt)
         self.f_ext = np.zeros((n, 3)) if external_force is None else np.array(external_force, dtype=float)
-        self.dissipated = dict(normal=0.0, sliding=0.0, rolling=0.0, twisting=0.0)
+        self.dissipated = dict.fromkeys(CHANNELS, 0.0)  # work of completed kicks [J]
         self.step_count = 0
         self.F, self.T, self.info = self.evaluate(self.v, self.w)
+        self._u = None  # half-step velocities of the last evaluation (None: the input ones)
 
     @property
     def n(self) -> int:
@@ -200,17 +214,49 @@ class ReferenceSystem:
             info.append(out)
         return F, T, info
 
+    def generalized_forces(self):
+        """Per channel, (force, torque) on every grain from the dissipative terms of the
+        last evaluation."""
+        G = {ch: (np.zeros((self.n, 3)), np.zeros((self.n, 3))) for ch in CHANNELS}
+        for c in self.info:
+            i, j, n = c["i"], c["j"], c["n"]
+            f, t = G["normal"]
+            f[i] -= c["f_damping"] * n
+            f[j] += c["f_damping"] * n
+            f, t = G["sliding"]
+            f[i] += c["F_t"]
+            f[j] -= c["F_t"]
+            t[i] += c["li"] * np.cross(n, c["F_t"])
+            t[j] += c["lj"] * np.cross(n, c["F_t"])
+            for ch, tau in (("rolling", c["T_r"]), ("twisting", c["T_w"])):
+                f, t = G[ch]
+                t[i] += tau
+                t[j] -= tau
+        return G
+
+    def _work(self, G, v, w):
+        """Power Σ F·v + τ·ω of each channel's generalized forces at velocities (v, w) [W]."""
+        return {ch: float(np.sum(f * v) + np.sum(t * w)) for ch, (f, t) in G.items()}
+
     def step(self) -> None:
         """One velocity-Verlet step: half kick (old force), drift, forces at the new
         positions with the half-step velocities, second half kick."""
         h = 0.5 * self.dt
         mob = ~self.immobile
+        G = self.generalized_forces()
+        v_full, w_full = self.v.copy(), self.w.copy()
         self.v[mob] += h * self.F[mob] / self.m[mob, None]
         self.w[mob] += h * self.T[mob] / self.inertia[mob, None]
+        # the old forces' work: first half kick u_{k-1/2} -> v_k (if any), second v_k -> u_{k+1/2}
+        kicks = [self._work(G, 0.5 * (v_full + self.v), 0.5 * (w_full + self.w))]
+        if self._u is not None:
+            kicks.append(self._work(G, 0.5 * (self._u[0] + v_full), 0.5 * (self._u[1] + w_full)))
+        for power in kicks:
+            for ch in CHANNELS:
+                self.dissipated[ch] -= h * power[ch]
         self.x[mob] += self.dt * self.v[mob]
         self.F, self.T, self.info = self.evaluate(self.v, self.w)
-        for key in self.dissipated:
-            self.dissipated[key] += self.dt * sum(c[key] for c in self.info)
+        self._u = (self.v.copy(), self.w.copy())
         self.v[mob] += h * self.F[mob] / self.m[mob, None]
         self.w[mob] += h * self.T[mob] / self.inertia[mob, None]
         self.step_count += 1
@@ -220,12 +266,22 @@ class ReferenceSystem:
             self.step()
 
     # ------------------------------------------------------------------ observables
+    def dissipated_now(self) -> dict:
+        """Dissipated energy per channel at the present full step: the completed kicks plus
+        the first half kick of the last evaluation (u_{k−1/2} → v_k)."""
+        out = dict(self.dissipated)
+        if self._u is not None:
+            power = self._work(self.generalized_forces(), 0.5 * (self._u[0] + self.v), 0.5 * (self._u[1] + self.w))
+            for ch in CHANNELS:
+                out[ch] -= 0.5 * self.dt * power[ch]
+        return out
+
     def energies(self) -> dict:
         kin_t = 0.5 * float(np.sum(self.m[:, None] * self.v**2))
         kin_r = 0.5 * float(np.sum(self.inertia[:, None] * self.w**2))
         elastic = sum(c["elastic"] for c in self.info)
         adhesive = sum(c["adhesive"] for c in self.info)
-        dissipated = sum(self.dissipated.values())
+        dissipated = sum(self.dissipated_now().values())
         return dict(kinetic=kin_t + kin_r, elastic=elastic, adhesive=adhesive, dissipated=dissipated,
                     total=kin_t + kin_r + elastic + adhesive + dissipated)
 

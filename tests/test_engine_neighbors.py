@@ -1,0 +1,91 @@
+"""Periodic boundaries, image counters and the Verlet list: none of them may change the
+physics (model.md §3)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import adem
+from helpers import DT, PAIR_BOX, R, bonded_pair, colliding_pair, impact_setup
+
+
+def _spins(speed, seed=2):
+    return speed / R * np.random.default_rng(seed).normal(size=(2, 3))
+
+
+@pytest.mark.parametrize("corner", [(0.5, 0.0), (0.0, 0.5), (0.0, 0.0)])
+def test_pair_straddling_the_periodic_boundary_collides_as_inside_the_box(corner):
+    """The same oblique, spinning collision centred in the box and centred on a periodic
+    boundary (x, y, or the corner): the unwrapped trajectories agree after the shift."""
+    box = PAIR_BOX
+    speed = 0.8
+    inside = colliding_pair(speed, 0.4, spins=_spins(speed))
+    shift = np.array([corner[0] * box.lx - box.lx / 2, corner[1] * box.ly - box.ly / 2, 0.0])
+    outside = colliding_pair(speed, 0.4, spins=_spins(speed), center=inside.positions.mean(axis=0) + shift)
+    a = adem.Simulation(inside, dt=DT, threads=1)
+    b = adem.Simulation(outside, dt=DT, threads=1)
+    assert np.any(b.state.images != 0), "one grain must start across the boundary"
+    for _ in range(6):
+        a.run(100)
+        b.run(100)
+        dx = np.abs(b.state.unwrapped_positions() - shift - a.state.unwrapped_positions()).max()
+        # the coordinates differ in magnitude, so their rounding differs: 1e-9, not bitwise
+        assert dx < 1e-9 * R
+        np.testing.assert_allclose(b.state.velocities, a.state.velocities, rtol=0, atol=1e-9 * speed)
+        np.testing.assert_allclose(b.state.angular_velocities, a.state.angular_velocities, rtol=0,
+                                   atol=1e-9 * speed / R)
+    assert a.observables()["dissipated"] > 0
+    assert b.observables()["dissipated"] == pytest.approx(a.observables()["dissipated"], rel=1e-8)
+
+
+def test_unwrapped_positions_of_a_drifting_bond_are_continuous_across_boundaries():
+    """A bond at δ_eq drifting diagonally through a small box crosses the boundaries many
+    times: positions stay near [0, L) (wrapped at every list rebuild), the image counters
+    count the crossings, and positions + images·L is the straight line x0 + v t."""
+    box = adem.Box(5 * R, 5 * R)  # just wider than 2 (2R + skin)
+    velocity = np.array([6.0, -4.0, 0.5])
+    state = bonded_pair(box=box, center=(box.lx / 2, box.ly / 2, 0.0), velocities=[velocity, velocity])
+    sim = adem.Simulation(state, dt=DT, threads=1)
+    x0 = sim.state.unwrapped_positions()
+    previous = x0.copy()
+    every = 100
+    for k in range(1, 301):
+        sim.run(every)
+        x = sim.state.unwrapped_positions()
+        step = x - previous
+        np.testing.assert_allclose(step, np.tile(velocity * every * DT, (2, 1)), rtol=0, atol=1e-9 * R)
+        previous = x
+        lo, hi = -0.5 * sim.skin, np.array([box.lx, box.ly]) + 0.5 * sim.skin
+        assert np.all(sim.state.positions[:, :2] >= lo) and np.all(sim.state.positions[:, :2] < hi)
+    t = sim.time
+    np.testing.assert_allclose(sim.state.unwrapped_positions(), x0 + velocity * t, rtol=0, atol=1e-8 * R)
+    expected_images = np.floor((x0[:, :2] + velocity[:2] * t) / [box.lx, box.ly])
+    assert np.all(np.abs(sim.state.images - expected_images) <= 1)
+    assert np.all(np.abs(sim.state.images[:, 0]) >= 2) and np.all(np.abs(sim.state.images[:, 1]) >= 1)
+    assert sim.observables()["contacts"] == 1
+
+
+def _impact(seed=5, steps=2000, **kw):
+    sim = adem.Simulation(impact_setup(20, np.random.default_rng(seed), 1.0), dt=DT, threads=1, **kw)
+    sim.run(steps)
+    assert np.linalg.norm(sim.observables()["wall_force"]) > 0 or sim.observables()["dissipated_normal"] > 0
+    return sim
+
+
+def test_trajectory_does_not_depend_on_the_skin_or_the_rebuild_frequency():
+    """Skin 0.05 R, 0.1 R (default), 0.5 R and a rebuild at every step give the same impact
+    of a 20-grain tree on a grain wall, to 1e-12.  (A skin that changes the cell grid, here
+    0.5 R, changes the order in which a grain's contact forces are summed; that round-off
+    difference grows through the impact, to ~5e-13 of the speed after 2000 steps and 1e-12
+    after 3000, so the comparison stops at 2000 steps.)"""
+    base = _impact()
+    assert base.rebuilds > 1
+    for kw in (dict(skin=0.05 * R), dict(skin=0.5 * R), dict(rebuild_every_step=True)):
+        other = _impact(**kw)
+        dx = np.abs(other.state.unwrapped_positions() - base.state.unwrapped_positions()).max()
+        dv = np.abs(other.state.velocities - base.state.velocities).max()
+        dw = np.abs(other.state.angular_velocities - base.state.angular_velocities).max()
+        assert dx < 1e-12 * R and dv < 1e-12 * 1.0 and dw < 1e-12 * 1.0 / R, kw
+        assert other.observables()["contacts"] == base.observables()["contacts"]
+        assert other.observables()["dissipated"] == pytest.approx(base.observables()["dissipated"], rel=1e-12)
+    assert _impact(rebuild_every_step=True, steps=100).rebuilds > 100

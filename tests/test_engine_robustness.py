@@ -1,0 +1,195 @@
+"""A body at rest stays at rest, runs are reproducible bit for bit (also through a
+checkpoint), bad input is refused by name, and an unstable run stops cleanly."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import adem
+from helpers import DT, PAIR_BOX, R, SILICA, bonded_pair, colliding_pair, impact_setup, tree_aggregate
+
+
+# ------------------------------------------------------------------ rest
+@pytest.mark.parametrize("seed", [0, 3])
+def test_force_free_tree_aggregate_does_not_self_heat(seed):
+    """Every bond at δ_eq, no loops, no velocity: 1e5 steps later the kinetic energy is
+    still at the round-off floor (seed 3 has a grain with 5 bonds)."""
+    box = adem.Box(16 * 2 * R, 16 * 2 * R)
+    x = tree_aggregate(20, np.random.default_rng(seed), center=(box.lx / 2, box.ly / 2, 0.0))
+    sim = adem.Simulation(adem.State(x, R, box), dt=DT, threads=1)
+    x0 = sim.state.positions.copy()
+    assert sim.observables()["contacts"] == 19
+    for _ in range(5):
+        sim.run(20_000)
+        assert sim.observables()["kinetic"] < 1e-30
+    assert np.abs(sim.state.positions - x0).max() < 1e-6 * SILICA.equilibrium_overlap
+    assert sim.observables()["contacts"] == 19
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "numerical instability of the explicit friction update: the default η_t = 0.1 m/Δt, "
+    "η_r = η_w = 0.1 I/Δt use the mass of Material.radius, and for a contact with a grain of "
+    "radius < 0.66 R the sliding/rolling update has an eigenvalue > 2 (2.78 at 0.6 R): "
+    "round-off (1e-36 N) grows by 1.78x per step with alternating sign up to the friction cap, "
+    "and the pair starts to spin (~10 rad/s)"))
+def test_pair_with_a_small_partner_at_rest_stays_at_rest():
+    sim = adem.Simulation(bonded_pair(radii=(R, 0.6 * R)), dt=DT, threads=1)
+    sim.run(2000)
+    assert sim.observables()["kinetic"] < 1e-30
+
+
+# ------------------------------------------------------------------ reproducibility
+def _impact_sim(threads=2):
+    sim = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=threads)
+    return sim
+
+
+def _assert_bitwise(a, b):
+    for name in ("positions", "velocities", "angular_velocities", "images"):
+        assert np.array_equal(getattr(a.state, name), getattr(b.state, name)), name
+    assert np.array_equal(a.forces, b.forces) and np.array_equal(a.torques, b.torques)
+    oa, ob = a.observables(), b.observables()
+    for key in oa:
+        assert np.array_equal(oa[key], ob[key]), key
+
+
+def test_same_input_and_thread_count_give_bitwise_identical_runs():
+    a = _impact_sim()
+    b = _impact_sim()
+    a.run(600)
+    b.run(600)
+    assert a.observables()["dissipated"] > 0.01 * 25 * 0.5 * SILICA.mass * 0.7**2  # it hit the wall
+    _assert_bitwise(a, b)
+
+
+def test_checkpoint_restart_continues_bitwise_identically(tmp_path):
+    straight = _impact_sim()
+    straight.run(600)
+    interrupted = _impact_sim()
+    interrupted.run(250)
+    path = tmp_path / "mid.h5"
+    interrupted.save(path)
+    resumed = adem.Simulation.load(path)
+    assert resumed.step == 250 and resumed.n_chunks == 2
+    resumed.run(350)
+    _assert_bitwise(straight, resumed)
+    # and the interrupted run itself goes on unchanged after saving
+    interrupted.run(350)
+    _assert_bitwise(straight, interrupted)
+    # on fewer threads the saved work-chunk count is kept, and with it the bits
+    single = adem.Simulation.load(path, threads=1)
+    assert single.n_chunks == 2
+    single.run(350)
+    _assert_bitwise(straight, single)
+
+
+def test_run_in_pieces_equals_one_run():
+    a = _impact_sim(threads=1)
+    b = _impact_sim(threads=1)
+    a.run(2000)
+    for piece in (1, 7, 500, 992, 500):
+        b.run(piece)
+    _assert_bitwise(a, b)
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("field, value", [
+    ("radius", -1e-6), ("radius", 0.0), ("radius", math.nan), ("density", -1.0), ("youngs_modulus", 0.0),
+    ("poisson_ratio", 0.5), ("poisson_ratio", -1.0), ("poisson_ratio", 0.7), ("poisson_ratio", math.nan),
+    ("surface_energy", -0.01), ("damping_time", -1e-9), ("rolling_length", math.inf),
+    ("sliding_damping", -1.0),
+])
+def test_bad_material_parameter_is_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        adem.Material.silica(**{field: value})
+
+
+@pytest.mark.parametrize("dt", [0.0, -5e-11, math.nan, math.inf])
+def test_bad_time_step_is_refused_by_name(dt):
+    with pytest.raises(ValueError, match="dt"):
+        adem.Simulation(bonded_pair(), dt=dt)
+
+
+def test_negative_grain_radius_is_refused_by_name():
+    with pytest.raises(ValueError, match="radii"):
+        adem.State(np.zeros((2, 3)) + [[0, 0, 0], [3 * R, 0, 0]], [R, -R], PAIR_BOX)
+
+
+@pytest.mark.parametrize("name", ["positions", "velocities", "angular_velocities"])
+def test_nan_coordinates_are_refused_by_name(name):
+    arrays = dict(positions=np.array([[1, 1, 0], [4, 1, 0.0]]) * R, velocities=np.zeros((2, 3)),
+                  angular_velocities=np.zeros((2, 3)))
+    arrays[name][1, 2] = math.nan
+    with pytest.raises(ValueError, match=f"{name}.*grain index 1"):
+        adem.State(arrays["positions"], R, PAIR_BOX, velocities=arrays["velocities"],
+                   angular_velocities=arrays["angular_velocities"])
+
+
+def test_grains_overlapping_beyond_max_initial_overlap_are_refused():
+    fine = bonded_pair(overlap_=0.009 * R)
+    adem.Simulation(fine, dt=DT)
+    with pytest.raises(ValueError, match="overlap.*max_initial_overlap"):
+        adem.Simulation(bonded_pair(overlap_=0.011 * R), dt=DT)
+    adem.Simulation(bonded_pair(overlap_=0.011 * R), dt=DT, max_initial_overlap=0.02)
+
+
+def test_box_too_small_for_the_neighbour_list_is_refused_by_name():
+    box = adem.Box(4 * R, 10 * R)
+    with pytest.raises(ValueError, match="lx"):
+        adem.Simulation(adem.State([[R, R, 0], [R, 4 * R, 0]], R, box), dt=DT)
+
+
+# ------------------------------------------------------------------ instability
+def _assert_clean_stop(sim, before, message):
+    assert "unstable" in message and "dt" in message
+    for name in ("positions", "velocities", "angular_velocities"):
+        arr = getattr(sim.state, name)
+        assert np.all(np.isfinite(arr)), name
+        assert np.array_equal(arr, before[name]), f"{name} is not the last good state"
+    assert np.all(np.isfinite(sim.forces))
+
+
+def _state_copy(sim):
+    return {name: getattr(sim.state, name).copy() for name in ("positions", "velocities", "angular_velocities")}
+
+
+def test_huge_time_step_raises_simulation_unstable_and_keeps_the_last_good_state():
+    """dt = 100 ns (2000x the default): grains approaching at 10 m/s jump 1.3 R per step,
+    straight into a 0.66 R overlap."""
+    dt = 1e-7
+    sim = adem.Simulation(colliding_pair(10.0, approach_steps=10.5, dt=dt), dt=dt, threads=1)
+    sim.run(5)
+    before = _state_copy(sim)
+    with pytest.raises(adem.SimulationUnstable) as info:
+        sim.run(1000, check_every=1000)
+    _assert_clean_stop(sim, before, str(info.value))
+    assert sim.step == 5
+    assert "step 11 " in str(info.value) and "restored to step 5" in str(info.value)
+
+
+@pytest.mark.parametrize("speed, max_overlap", [(1000.0, 0.2), (3000.0, 0.5)])
+def test_grains_shot_at_each_other_raise_simulation_unstable(speed, max_overlap):
+    """At 1000 m/s Hertz + damping stop the pair at δ ≈ 0.45 R (< the default limit 0.5 R,
+    so that run goes through); with a 0.2 R limit, or at 3000 m/s, the run stops."""
+    sim = adem.Simulation(colliding_pair(speed, approach_steps=3.5), dt=DT, threads=1, max_overlap=max_overlap)
+    sim.run(2)
+    before = _state_copy(sim)
+    with pytest.raises(adem.SimulationUnstable) as info:
+        sim.run(100, check_every=50)
+    _assert_clean_stop(sim, before, str(info.value))
+    assert sim.step == 2
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "the guard only sees non-finite forces and overlaps > max_overlap: at dt = 5 ns (100x the "
+    "default, beyond the Verlet limit 2/ω of a bond at δ_eq, ~3 ns) a 0.1 m/s collision "
+    "leaves with 5000x its kinetic energy and nothing is raised"))
+def test_energy_gaining_integration_at_too_large_a_time_step_is_refused():
+    dt = 5e-9
+    with pytest.raises((adem.SimulationUnstable, ValueError)):
+        sim = adem.Simulation(colliding_pair(0.1, dt=dt), dt=dt, threads=1)
+        k0 = sim.observables()["kinetic"]
+        sim.run(5000)
+        assert sim.observables()["kinetic"] < 2 * k0  # reached only if nothing was raised
