@@ -159,7 +159,8 @@ def test_huge_time_step_raises_simulation_unstable_and_keeps_the_last_good_state
     """dt = 100 ns (2000x the default): grains approaching at 10 m/s jump 1.3 R per step,
     straight into a 0.66 R overlap."""
     dt = 1e-7
-    sim = adem.Simulation(colliding_pair(10.0, approach_steps=10.5, dt=dt), dt=dt, threads=1)
+    sim = adem.Simulation(colliding_pair(10.0, approach_steps=10.5, dt=dt), dt=dt, threads=1,
+                          check_time_step=False)  # past the set-up check: the run-time guard is under test
     sim.run(5)
     before = _state_copy(sim)
     with pytest.raises(adem.SimulationUnstable) as info:
@@ -182,13 +183,11 @@ def test_grains_shot_at_each_other_raise_simulation_unstable(speed, max_overlap)
     assert sim.step == 2
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "the guard only sees non-finite forces and overlaps > max_overlap: at dt = 5 ns (100x the "
-    "default, beyond the Verlet limit 2/ω of a bond at δ_eq, ~3 ns) a 0.1 m/s collision "
-    "leaves with 5000x its kinetic energy and nothing is raised"))
 def test_energy_gaining_integration_at_too_large_a_time_step_is_refused():
+    """dt = 5 ns, beyond the Verlet limit 2/ω of a bond at δ_eq (~3 ns), would let a 0.1 m/s
+    collision leave with 5000x its kinetic energy: refused when the simulation is set up."""
     dt = 5e-9
-    with pytest.raises((adem.SimulationUnstable, ValueError)):
+    with pytest.raises(ValueError, match="dt = 5e-09 s is too large"):
         sim = adem.Simulation(colliding_pair(0.1, dt=dt), dt=dt, threads=1)
         k0 = sim.observables()["kinetic"]
         sim.run(5000)

@@ -18,7 +18,7 @@ import numpy as np
 from . import __version__
 from .engine import cpu, neighbors
 from .model import contact
-from .model.material import Material
+from .model.material import Material, equilibrium_overlap
 from .state import Box, State
 
 __all__ = ["Simulation", "SimulationUnstable"]
@@ -27,6 +27,7 @@ LEVER_ARMS = {"radius": 0.0, "contact": 1.0}
 
 
 GRAINS_PER_THREAD = 5000
+MAX_DT_OMEGA = 0.5  # largest Δt·ω of a bond at δ_eq accepted (model.md's 50 ps gives 0.03)
 
 
 def default_threads(n_grains: int) -> int:
@@ -63,12 +64,13 @@ class Simulation:
     max_overlap : the run stops with SimulationUnstable if an overlap exceeds this fraction
         of the smaller radius.
     rebuild_every_step : rebuild the neighbour list at every step (for checks).
+    check_time_step : refuse a dt that cannot resolve a bond's oscillation (Δt ω > 0.5).
     """
 
     def __init__(self, state: State, material: Material | None = None, dt: float = 5e-11, *,
                  wall: State | None = None, skin: float | None = None, threads: int | None = None,
                  lever_arm: str = "radius", max_initial_overlap: float = 0.01, max_overlap: float = 0.5,
-                 rebuild_every_step: bool = False, _checkpoint: dict | None = None):
+                 rebuild_every_step: bool = False, check_time_step: bool = True, _checkpoint: dict | None = None):
         if not isinstance(state, State):
             raise TypeError(f"state must be an adem.State, got {type(state).__name__}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
@@ -95,6 +97,8 @@ class Simulation:
         self.max_overlap = float(max_overlap)
         self.rebuild_every_step = bool(rebuild_every_step)
         neighbors.check_box(self.state.box.lx, self.state.box.ly, float(self.state.radii.max()), self.skin)
+        if check_time_step:
+            self._check_time_step()
 
         m = self.material
         eta_t, eta_r, eta_w = m.damping(self.dt)
@@ -158,6 +162,23 @@ class Simulation:
         self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
         self._memory = np.zeros((len(self._pairs[0]), contact.N_MEMORY))
         self.rebuilds += 1
+
+    def _check_time_step(self) -> None:
+        """Refuse a Δt at which velocity Verlet cannot follow a bond's oscillation: the
+        stiffness 2 M a of a bond at δ_eq between the two lightest grains must satisfy
+        Δt ω < MAX_DT_OMEGA (Verlet itself turns unstable at Δt ω = 2)."""
+        s = self.state
+        mobile = ~s.immobile
+        if not np.any(mobile):
+            return
+        k = int(np.argmin(np.where(mobile, s.masses, np.inf)))
+        r_red = 0.5 * s.radii[k]
+        delta = equilibrium_overlap(self.material.reduced_modulus, r_red, self.material.gamma_eff)
+        stiffness = 2.0 * self.material.reduced_modulus * math.sqrt(r_red * delta)
+        omega = math.sqrt(stiffness / (0.5 * s.masses[k]))
+        if self.dt * omega > MAX_DT_OMEGA:
+            raise ValueError(f"dt = {self.dt:.3g} s is too large: a bond at δ_eq oscillates at ω = {omega:.3g} rad/s "
+                             f"(period {2 * math.pi / omega:.3g} s); dt must be below {MAX_DT_OMEGA / omega:.3g} s")
 
     def _check_initial_overlaps(self, fraction: float) -> None:
         g = self._g

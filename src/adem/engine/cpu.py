@@ -7,12 +7,45 @@ for a given input and chunk count, however the threads are scheduled.
 """
 from __future__ import annotations
 
+import glob
+import hashlib
 import math
+import os
 
 import numpy as np
 from numba import njit, prange
 
 from ..model import contact
+
+
+def _drop_stale_cache() -> None:
+    """Numba keys a cached kernel by the file that defines it only.  The kernels here
+    inline the contact law, so their cache is dropped whenever contact.py changes."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    cache = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(here, "__pycache__")
+    with open(contact.__file__, "rb") as fh:
+        digest = hashlib.sha256(fh.read()).hexdigest()
+    marker = os.path.join(cache, "cpu.contact-law.sha256")
+    try:
+        with open(marker) as fh:
+            if fh.read() == digest:
+                return
+    except OSError:
+        pass
+    for stale in glob.glob(os.path.join(cache, "**", "cpu.*.nb[ic]"), recursive=True):
+        try:
+            os.remove(stale)
+        except OSError:
+            pass
+    try:
+        os.makedirs(cache, exist_ok=True)
+        with open(marker, "w") as fh:
+            fh.write(digest)
+    except OSError:
+        pass
+
+
+_drop_stale_cache()
 
 # The contact law's plain functions, compiled in place so that they call each other compiled.
 for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
