@@ -1,4 +1,4 @@
-"""Command line: ``adem build | run | resume | analyze | plot | export``.
+"""Command line: ``adem build | run | resume | analyze | plot | export | study``.
 
 Lengths given on the command line are in grain radii; everything written is SI.
 """
@@ -82,6 +82,21 @@ def _cmd_export(args) -> None:
     print(out)
 
 
+def _cmd_study(args) -> None:
+    from .experiments.study import run_study
+
+    out = run_study(args.study, args.out, scheduler=args.scheduler, workers=args.workers,
+                    threads_per_worker=args.threads_per_worker, retry_failed=args.retry_failed,
+                    progress=not args.quiet)
+    print(f"{out['points']} points: {len(out['finished'])} finished ({len(out['ran'])} run now), "
+          f"{len(out['failed'])} failed")
+    for name, failure in out["failed"].items():
+        print(f"  failed {name}: {failure['error']}")
+    print(f"table:   {out['table_csv']}\nfits:    {out['fits_json']}\nreport:  {out['report']}")
+    if out["failed"]:
+        raise SystemExit(1)
+
+
 def _summary(run_dir: str, results: dict) -> None:
     keys = ("n_grains", "length_ratio", "filling_initial", "filling_final", "fragment_fraction", "held_together",
             "settled", "simulated_time", "steps", "grain_steps_per_second")
@@ -126,6 +141,17 @@ def parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="redraw the plots of a run folder")
     pl.add_argument("dir")
     pl.set_defaults(func=_cmd_plot)
+
+    st = sub.add_parser("study", help="run a parameter study (many runs over axes) on Dask and collect it")
+    st.add_argument("study", help="study TOML file ([study] base = ..., axes)")
+    st.add_argument("--out", required=True, help="study folder (run again to resume it)")
+    st.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT (default: a local "
+                    "cluster)")
+    st.add_argument("--workers", type=int, help="local cluster workers (default: cores / threads per worker)")
+    st.add_argument("--threads-per-worker", type=int, help="threads per worker = Numba threads per run (default 1)")
+    st.add_argument("--retry-failed", action="store_true", help="rerun the points that failed before")
+    st.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
+    st.set_defaults(func=_cmd_study)
 
     e = sub.add_parser("export", help="export a run folder's frames or a body file for other codes")
     e.add_argument("source", help="a run folder, or a body file from adem build")

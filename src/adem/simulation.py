@@ -106,8 +106,6 @@ class Simulation:
                                 m.rolling_length, eta_t, eta_r, eta_w, LEVER_ARMS[lever_arm]])
         n = len(self.state)
         self.n_chunks = self.threads if _checkpoint is None else _checkpoint["n_chunks"]
-        self._fbuf = np.zeros((self.n_chunks, n, 3))
-        self._tbuf = np.zeros((self.n_chunks, n, 3))
         self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
         self._chunk_max = np.zeros(self.n_chunks)
         self._observers: list[_Observer] = []
@@ -159,9 +157,16 @@ class Simulation:
         g.permute(neighbors.spatial_order(g.x, g.radii, box.lx, box.ly, self.skin))
         self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
         self._x_ref = g.x.copy()
-        self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
+        self._chunk_pairs()
         self._memory = np.zeros((len(self._pairs[0]), contact.N_MEMORY))
         self.rebuilds += 1
+
+    def _chunk_pairs(self) -> None:
+        """Split the pair list into the work chunks, with their halo buffers."""
+        self._bounds, self._owner_end, halo = cpu.pair_chunks(self._pairs[0], self._pairs[1], len(self.state),
+                                                              self.n_chunks)
+        self._halo_f = np.zeros((self.n_chunks, halo, 3))
+        self._halo_t = np.zeros((self.n_chunks, halo, 3))
 
     def _check_time_step(self) -> None:
         """Refuse a Δt at which velocity Verlet cannot follow a bond's oscillation: the
@@ -199,7 +204,8 @@ class Simulation:
         g = self._g
         self._set_threads()
         bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
-                                  self._bounds, self.params, self._memory, self._fbuf, self._tbuf, self._chunk_acc, self._acc,
+                                  self._bounds, self.params, self._memory, self._owner_end, self._halo_f, self._halo_t,
+                                  self._chunk_acc, self._acc,
                                   self.max_overlap)
         g.pull(self.state, self.forces, self.torques)
         if bad:
@@ -268,7 +274,8 @@ class Simulation:
             completed, status = cpu.advance(
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
                 g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
-                self.params, self._memory, self._fbuf, self._tbuf, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
+                self.params, self._memory, self._owner_end, self._halo_f, self._halo_t, self._chunk_acc,
+                self._chunk_max, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:
@@ -287,17 +294,19 @@ class Simulation:
 
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
-                    bounds=self._bounds, memory=self._memory.copy(), step=self.step)
+                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t), memory=self._memory.copy(),
+                    step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
         self._g = snap["grains"]
         self._acc[:] = snap["acc"]
-        self._pairs, self._x_ref, self._bounds = snap["pairs"], snap["x_ref"], snap["bounds"]
+        self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
+        self._bounds, self._owner_end, self._halo_f, self._halo_t = snap["chunks"]
         self._memory = snap["memory"]
         self.step = snap["step"]
         self._g.pull(self.state, self.forces, self.torques)
-        self._fbuf[:] = 0.0
-        self._tbuf[:] = 0.0
+        self._halo_f[:] = 0.0
+        self._halo_t[:] = 0.0
 
     # ------------------------------------------------------------------ observables
     def observables(self) -> dict:
@@ -382,7 +391,7 @@ class Simulation:
         self._acc = np.ascontiguousarray(ck["acc"])
         self._x_ref = np.ascontiguousarray(ck["x_ref"])
         self._pairs = tuple(np.ascontiguousarray(ck[k]) for k in ("pair_i", "pair_j", "shift_x", "shift_y"))
-        self._bounds = cpu.chunk_bounds(len(self._pairs[0]), self.n_chunks)
+        self._chunk_pairs()
         self._memory = np.ascontiguousarray(ck["pair_memory"])
         self.step = ck["step"]
         self.rebuilds = ck["rebuilds"]

@@ -1,9 +1,13 @@
 """CPU time stepping: velocity Verlet for translation and rotation (model.md §3), compiled.
 
-Parallel loops split their work into fixed chunks (one per Numba thread).  Each pair
-chunk adds its forces into a buffer of its own, and a per-grain pass sums the buffers in
-chunk order, so there is one writer per array element and the result is bitwise the same
-for a given input and chunk count, however the threads are scheduled.
+Parallel loops split their work into fixed chunks (one per Numba thread).  The pair list
+is sorted by its first grain i (< j), and the grains are sorted in space, so pair chunk c
+only touches grains from its first i upwards.  Chunk c owns the grains
+[owner_end[c−1], owner_end[c]) and adds forces straight into f and t there; a force on a
+grain j ≥ owner_end[c] (a few layers of grains past its end) goes into the chunk's own
+halo buffer instead, and the per-grain pass adds the halos in chunk order.  So every array
+element has one writer and the result is bitwise the same for a given input and chunk
+count, however the threads are scheduled.
 """
 from __future__ import annotations
 
@@ -66,44 +70,54 @@ ELASTIC, ADHESIVE = 4, 5                                            # at the las
 WALL_FX, WALL_FY, WALL_FZ = 6, 7, 8                                 # force of mobile grains on the wall [N]
 CONTACTS, MAX_OVERLAP, OVERLAP_EXCESS = 9, 10, 11                   # count, δ_max [m], max δ − limit·min(R_i, R_j)
 N_ACC = 12
-_N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, ratio, spare
+_N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, spare
+
+
+@njit(cache=True, inline="always")
+def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref):
+    """First half kick and drift of grain i, then f, t reset for the next force
+    accumulation; returns the squared displacement since the list was built [m²]."""
+    hdt = 0.5 * dt
+    im = inv_m[i] * hdt
+    ii = inv_i[i] * hdt
+    d2 = 0.0
+    for k in range(3):
+        v[i, k] += f[i, k] * im
+        w[i, k] += t[i, k] * ii
+        x[i, k] += v[i, k] * dt
+        dk = x[i, k] - x_ref[i, k]
+        d2 += dk * dk
+        f[i, k] = f_ext[i, k]
+        t[i, k] = 0.0
+    return d2
 
 
 @njit(cache=True, parallel=True)
-def kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max):
-    """First half kick and drift of every mobile grain; returns the largest squared
-    displacement since the neighbour list was built [m²]."""
+def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max):
+    """First half kick and drift of every grain (immobile ones have inv_m = 0); returns
+    the largest squared displacement since the neighbour list was built [m²]."""
     n = x.shape[0]
     nch = chunk_max.shape[0]
-    hdt = 0.5 * dt
     for c in prange(nch):
         worst = 0.0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            im = inv_m[i] * hdt
-            if im == 0.0:
-                continue
-            ii = inv_i[i] * hdt
-            d2 = 0.0
-            for k in range(3):
-                v[i, k] += f[i, k] * im
-                w[i, k] += t[i, k] * ii
-                x[i, k] += v[i, k] * dt
-                dk = x[i, k] - x_ref[i, k]
-                d2 += dk * dk
-            worst = max(worst, d2)
+            worst = max(worst, _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref))
         chunk_max[c] = worst
     return chunk_max.max()
 
 
 @njit(cache=True, parallel=True)
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, overlap_limit):
-    """Contact forces and torques of every listed pair into the per-chunk buffers, and the
-    per-chunk energies, powers, wall force and overlap statistics into ``chunk_acc``
-    (slot 11: the largest δ − overlap_limit · min(R_i, R_j), positive when exceeded)."""
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t,
+                owner_end, halo_f, halo_t, chunk_acc, overlap_limit):
+    """Contact forces and torques of every listed pair added into f, t (which hold the
+    external forces and zero torques on entry) and the chunk halos; the per-chunk
+    energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
+    largest δ − overlap_limit · min(R_i, R_j), positive when exceeded)."""
     nch = bounds.shape[0] - 1
     for c in prange(nch):
-        fb = fbuf[c]
-        tb = tbuf[c]
+        end = owner_end[c]
+        hf = halo_f[c]
+        ht = halo_t[c]
         e_el = 0.0
         e_ad = 0.0
         p_n = 0.0
@@ -137,18 +151,27 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, t
             p_w += pw_w
             if delta == 0.0:
                 continue
-            fb[i, 0] += fx
-            fb[i, 1] += fy
-            fb[i, 2] += fz
-            fb[j, 0] -= fx
-            fb[j, 1] -= fy
-            fb[j, 2] -= fz
-            tb[i, 0] += tix
-            tb[i, 1] += tiy
-            tb[i, 2] += tiz
-            tb[j, 0] += tjx
-            tb[j, 1] += tjy
-            tb[j, 2] += tjz
+            f[i, 0] += fx
+            f[i, 1] += fy
+            f[i, 2] += fz
+            t[i, 0] += tix
+            t[i, 1] += tiy
+            t[i, 2] += tiz
+            if j < end:
+                f[j, 0] -= fx
+                f[j, 1] -= fy
+                f[j, 2] -= fz
+                t[j, 0] += tjx
+                t[j, 1] += tjy
+                t[j, 2] += tjz
+            else:
+                o = j - end
+                hf[o, 0] -= fx
+                hf[o, 1] -= fy
+                hf[o, 2] -= fz
+                ht[o, 0] += tjx
+                ht[o, 1] += tjy
+                ht[o, 2] += tjz
             if immobile[i]:
                 wfx += fx
                 wfy += fy
@@ -178,69 +201,57 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, t
 
 
 @njit(cache=True, inline="always")
-def _gather(i, f, t, f_ext, fbuf, tbuf):
-    """f[i], t[i] = external force + the chunk buffers summed in chunk order; buffers
-    cleared.  Returns whether both are finite."""
-    finite = True
+def _add_halos(i, f, t, owner_end, halo_f, halo_t):
+    """Add the halo contributions to grain i in chunk order and clear them; returns
+    whether its force and torque are finite."""
+    for c in range(owner_end.shape[0]):
+        o = i - owner_end[c]
+        if 0 <= o < halo_f.shape[1]:
+            for k in range(3):
+                f[i, k] += halo_f[c, o, k]
+                t[i, k] += halo_t[c, o, k]
+                halo_f[c, o, k] = 0.0
+                halo_t[c, o, k] = 0.0
+    return (math.isfinite(f[i, 0]) and math.isfinite(f[i, 1]) and math.isfinite(f[i, 2])
+            and math.isfinite(t[i, 0]) and math.isfinite(t[i, 1]) and math.isfinite(t[i, 2]))
+
+
+@njit(cache=True, inline="always")
+def _kick(i, hdt, v, w, f, t, inv_m, inv_i):
+    im = inv_m[i] * hdt
+    ii = inv_i[i] * hdt
     for k in range(3):
-        fk = f_ext[i, k]
-        tk = 0.0
-        for c in range(fbuf.shape[0]):
-            fk += fbuf[c, i, k]
-            tk += tbuf[c, i, k]
-            fbuf[c, i, k] = 0.0
-            tbuf[c, i, k] = 0.0
-        f[i, k] = fk
-        t[i, k] = tk
-        finite = finite and math.isfinite(fk) and math.isfinite(tk)
-    return finite
+        v[i, k] += f[i, k] * im
+        w[i, k] += t[i, k] * ii
 
 
 @njit(cache=True, parallel=True)
-def gather_kick(dt, v, w, f, t, f_ext, inv_m, inv_i, fbuf, tbuf):
-    """Gather the forces and give the second half kick.  Returns the number of grains
-    with a non-finite force or torque."""
-    hdt = 0.5 * dt
+def finish_kick(dt, v, w, f, t, inv_m, inv_i, owner_end, halo_f, halo_t):
+    """Complete the forces with the halos and give the second half kick.  Returns the
+    number of grains with a non-finite force or torque."""
     bad = 0
     for i in prange(v.shape[0]):
-        if not _gather(i, f, t, f_ext, fbuf, tbuf):
+        if not _add_halos(i, f, t, owner_end, halo_f, halo_t):
             bad += 1
-        im = inv_m[i] * hdt
-        ii = inv_i[i] * hdt
-        for k in range(3):
-            v[i, k] += f[i, k] * im
-            w[i, k] += t[i, k] * ii
+        _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
     return bad
 
 
 @njit(cache=True, parallel=True)
-def gather_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, fbuf, tbuf, chunk_max):
-    """One pass that ends a step and starts the next: gather, second half kick, first half
-    kick, drift.  The arithmetic is that of gather_kick followed by kick_drift.  Returns
+def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, owner_end, halo_f, halo_t, chunk_max):
+    """One pass that ends a step and starts the next: halos, second half kick, first half
+    kick, drift (the arithmetic of finish_kick followed by kick_drift).  Returns
     (non-finite grains, largest squared displacement since the list was built [m²])."""
     n = x.shape[0]
     nch = chunk_max.shape[0]
-    hdt = 0.5 * dt
     bad = 0
     for c in prange(nch):
         worst = 0.0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            if not _gather(i, f, t, f_ext, fbuf, tbuf):
+            if not _add_halos(i, f, t, owner_end, halo_f, halo_t):
                 bad += 1
-            im = inv_m[i] * hdt
-            if im == 0.0:
-                continue
-            ii = inv_i[i] * hdt
-            d2 = 0.0
-            for k in range(3):
-                v[i, k] += f[i, k] * im
-                w[i, k] += t[i, k] * ii
-                v[i, k] += f[i, k] * im
-                w[i, k] += t[i, k] * ii
-                x[i, k] += v[i, k] * dt
-                dk = x[i, k] - x_ref[i, k]
-                d2 += dk * dk
-            worst = max(worst, d2)
+            _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
+            worst = max(worst, _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref))
         chunk_max[c] = worst
     return bad, chunk_max.max()
 
@@ -265,43 +276,50 @@ def _collect(chunk_acc, acc, dt):
 
 @njit(cache=True)
 def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g,
-                    fbuf, tbuf, chunk_acc, acc, overlap_limit):
+                    owner_end, halo_f, halo_t, chunk_acc, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force."""
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, overlap_limit)
+    f[:] = f_ext
+    t[:] = 0.0
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t, owner_end, halo_f, halo_t,
+                chunk_acc, overlap_limit)
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
-    return gather_kick(0.0, v, w, f, t, f_ext, zero, zero, fbuf, tbuf)
+    return finish_kick(0.0, v, w, f, t, zero, zero, owner_end, halo_f, halo_t)
 
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, chunk_max, acc,
-            overlap_limit):
+            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, owner_end, halo_f, halo_t, chunk_acc, chunk_max,
+            acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
-    Returns (completed, status).  With status NEEDS_REBUILD, step ``completed`` has been
-    drifted but not finished: rebuild the neighbour list and call again with resume=True,
-    which starts with that step's force evaluation.  With an UNSTABLE status (overlap
-    beyond overlap_limit · min(R_i, R_j), or a non-finite force) the state is suspect and
-    the caller restores its last good copy.
+    On entry f, t hold the forces of the last evaluation, or (resume=True) the step has
+    been drifted and f, t hold only the external forces.  Returns (completed, status).
+    With status NEEDS_REBUILD, step ``completed`` has been drifted but not finished:
+    rebuild the neighbour list and call again with resume=True, which starts with that
+    step's force evaluation.  With an UNSTABLE status (overlap beyond overlap_limit ·
+    min(R_i, R_j), or a non-finite force) the state is suspect and the caller restores its
+    last good copy.
     """
     limit2 = half_skin * half_skin
     if nsteps == 0:
         return 0, OK
     if not resume:
-        if kick_drift(dt, x, v, w, f, t, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
+        if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, fbuf, tbuf, chunk_acc, overlap_limit)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t, owner_end, halo_f, halo_t,
+                    chunk_acc, overlap_limit)
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
         if s == nsteps - 1:
-            if gather_kick(dt, v, w, f, t, f_ext, inv_m, inv_i, fbuf, tbuf) > 0:
+            if finish_kick(dt, v, w, f, t, inv_m, inv_i, owner_end, halo_f, halo_t) > 0:
                 return s, UNSTABLE_NONFINITE
         else:
-            bad, disp2 = gather_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, fbuf, tbuf, chunk_max)
+            bad, disp2 = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, owner_end, halo_f,
+                                           halo_t, chunk_max)
             if bad > 0:
                 return s, UNSTABLE_NONFINITE
             if force_rebuild or disp2 > limit2:
@@ -336,6 +354,21 @@ def kinetic_energies(v, w, masses, inertia):
     return et, er
 
 
-def chunk_bounds(n_items: int, n_chunks: int) -> np.ndarray:
-    """Equal contiguous ranges: bounds[c]..bounds[c+1] for chunk c."""
-    return (np.arange(n_chunks + 1, dtype=np.int64) * n_items) // n_chunks
+def pair_chunks(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int, n_chunks: int):
+    """Split a pair list sorted by its first grain into ``n_chunks`` pieces of about equal
+    size that start at a new first grain.  Returns (bounds, owner_end, halo length): chunk c
+    holds pairs bounds[c]..bounds[c+1], writes grains below owner_end[c] directly and the
+    grains owner_end[c] … owner_end[c] + halo − 1 into its halo buffer."""
+    n_pairs = len(pair_i)
+    bounds = (np.arange(n_chunks + 1, dtype=np.int64) * n_pairs) // n_chunks
+    if n_pairs:
+        inner = np.minimum(bounds[1:-1], n_pairs - 1)
+        bounds[1:-1] = np.where(bounds[1:-1] < n_pairs, np.searchsorted(pair_i, pair_i[inner], side="left"), n_pairs)
+    owner_end = np.full(n_chunks, n_grains, dtype=np.int64)
+    halo = 0
+    for c in range(n_chunks):
+        if c < n_chunks - 1 and bounds[c + 1] < n_pairs:
+            owner_end[c] = pair_i[bounds[c + 1]]
+        if bounds[c + 1] > bounds[c]:
+            halo = max(halo, int(pair_j[bounds[c]:bounds[c + 1]].max()) - int(owner_end[c]) + 1)
+    return bounds, owner_end, max(halo, 0)

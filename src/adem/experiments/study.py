@@ -434,6 +434,9 @@ def run_study(study_path, out_dir, scheduler: str | None = None, workers: int | 
     if todo:
         client, cluster = _open_client(scheduler, n_workers, threads)
         try:
+            if cluster is None and not client.scheduler_info()["workers"]:
+                log(f"waiting for a worker to join {scheduler}")
+                client.wait_for_workers(1)
             info = client.scheduler_info()["workers"]
             use_resource = bool(info) and all(RESOURCE in w.get("resources", {}) for w in info.values())
             layout = (f"local cluster, {n_workers} workers × {threads} threads" if cluster is not None else

@@ -1,0 +1,233 @@
+"""Figures and the Markdown report of a parameter study (adem.experiments.study), drawn from
+the collected table, the fits and each run's results.json (Matplotlib Agg, PNG and PDF)."""
+from __future__ import annotations
+
+import math
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .experiments import rundir  # noqa: E402
+from .experiments.study import _fit_groups, _number  # noqa: E402
+from .plots import UM, _save  # noqa: E402
+
+__all__ = ["plot_study", "write_report"]
+
+MJ = 1e3  # J/m² → mJ/m² on the axes
+
+
+def _label(series: str, group: tuple, many_series: bool) -> str:
+    parts = [("⟨φ⟩₀ = " + f"{val:.2f}") if c == "filling" else f"{c} = {val}" for c, val in group]
+    if many_series or not parts:
+        parts.insert(0, series)
+    return ", ".join(parts)
+
+
+def _velocity_groups(study, rows) -> list:
+    """[(series, group, rows sorted by velocity)] with at least two impact speeds."""
+    out = []
+    for (series, group), members in _fit_groups(study, rows).items():
+        v = [_number(r.get("velocity")) for r in members]
+        if len({x for x in v if math.isfinite(x)}) >= 2:
+            out.append((series, group, sorted(members, key=lambda r: _number(r.get("velocity")))))
+    return out
+
+
+def _fit_lookup(fits) -> dict:
+    by = {}
+    for f in fits:
+        group = tuple((k, v) for k, v in f.items() if k not in (
+            "series", "quantity", "x", "n", "x_min", "x_max", "intercept", "intercept_error", "slope", "slope_error",
+            "phi0_bar", "phi0_bar_error", "alpha", "alpha_error"))
+        by[(f["series"], group, f["quantity"])] = f
+    return by
+
+
+def _against_velocity(ax, groups, lookup, quantity, error=None, many=False):
+    for k, (series, group, members) in enumerate(groups):
+        color = f"C{k % 10}"
+        v = np.array([_number(r.get("velocity")) for r in members])
+        y = np.array([_number(r.get(quantity)) for r in members])
+        err = np.array([_number(r.get(error)) for r in members]) if error else None
+        ax.errorbar(v, y, yerr=err, fmt="o", color=color, ms=4, capsize=2, label=_label(series, group, many))
+        fit = lookup.get((series, group, quantity))
+        if fit is not None:
+            x = np.linspace(fit["x_min"], fit["x_max"], 20)
+            ax.plot(x, fit["intercept"] + fit["slope"] * x, "-", color=color, lw=1,
+                    label=f"fit: {fit['intercept']:.4g} + ({fit['slope']:.3g} ± {fit['slope_error']:.2g}) v")
+    ax.set_xlabel("impact speed v [m/s]")
+    ax.legend(fontsize=7)
+
+
+def _gamma_groups(study, rows) -> list:
+    """[(series, other axes, rows sorted by γ)] for the series that vary the surface energy."""
+    series_with = [s for s, axes in study.series.items() if "material.surface_energy" in axes]
+    by = [c for c in study.columns if c not in ("surface_energy", "seed")]
+    groups = {}
+    for row in rows:
+        if row["series"] in series_with:
+            key = (row["series"], tuple((c, row[c]) for c in by if c in row))
+            groups.setdefault(key, []).append(row)
+    return [(s, g, sorted(m, key=lambda r: _number(r.get("surface_energy")))) for (s, g), m in groups.items()]
+
+
+def _gamma_axis(ax, members_list):
+    values = [_number(r.get("surface_energy")) for members in members_list for r in members]
+    values = [v for v in values if v > 0]
+    if values and max(values) / min(values) > 10:
+        ax.set_xscale("log")
+    ax.set_xlabel("surface energy γ [mJ/m²]")
+
+
+def _by_gamma(members, value):
+    g = np.array([_number(r.get("surface_energy")) for r in members])
+    y = np.array([value(r) for r in members], dtype=float)
+    keys = np.unique(g[np.isfinite(g)])
+    return g, y, keys, np.array([np.nanmean(y[g == k]) for k in keys])
+
+
+def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple[list, list[str]]:
+    """Draw the study figures into OUT/plots; returns ([(title, name)], notes on skipped figures)."""
+    plots = os.path.join(out_dir, "plots")
+    figures, notes = [], []
+    if not rows:
+        return figures, ["no finished runs: no figures"]
+    lookup = _fit_lookup(fits)
+    vgroups = _velocity_groups(study, rows)
+    many = len({s for s, _, _ in vgroups}) > 1
+    if not vgroups:
+        notes.append("skipped the figures against the impact speed: the study has no velocity axis with two or "
+                     "more speeds")
+    else:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        _against_velocity(ax, vgroups, lookup, "filling_final", many=many)
+        ax.set_ylabel("global filling factor after impact ⟨φ⟩")
+        ax.set_title("velocity law ⟨φ⟩ = ⟨φ̄⟩₀ + α v", fontsize=9)
+        _save(fig, plots, "filling_vs_velocity")
+        figures.append(("⟨φ⟩ against the impact speed, with the fits per ⟨φ⟩₀", "filling_vs_velocity"))
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        _against_velocity(ax, vgroups, lookup, "length_ratio", many=many)
+        ax.set_ylabel("length after / before impact Z/Z₀")
+        _save(fig, plots, "length_ratio_vs_velocity")
+        figures.append(("Z/Z₀ against the impact speed", "length_ratio_vs_velocity"))
+
+        if any(np.isfinite(_number(r.get("profile_fit.phi_wall"))) for r in rows):
+            fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"wspace": 0.35})
+            _against_velocity(a1, vgroups, lookup, "profile_fit.phi_wall", "profile_fit.phi_wall_error", many)
+            a1.set_ylabel("φ(0) of the profile fit φ(0) − a z/R")
+            _against_velocity(a2, vgroups, lookup, "profile_fit.slope_a", "profile_fit.slope_a_error", many)
+            a2.set_ylabel("slope a of the profile fit")
+            _save(fig, plots, "profile_fit_vs_velocity")
+            figures.append(("φ(0) and a of the final profile against the impact speed", "profile_fit_vs_velocity"))
+        else:
+            notes.append("skipped φ(0) and a against v: no run has a profile fit")
+
+        # the wave front speed for the slowest and the fastest impact of the group nearest ⟨φ⟩₀ = 0.2
+        def preference(g):
+            phi = dict(g[1]).get("filling", 0.2)
+            return (-len({_number(r.get("velocity")) for r in g[2]}), abs(_number(phi) - 0.2))
+
+        series, group, members = min(vgroups, key=preference)
+        fig, ax = plt.subplots(figsize=(6, 4))
+        drawn = 0
+        for row in (members[0], members[-1]):
+            wave = rundir.read_json(os.path.join(out_dir, "runs", row["name"], "results.json")).get("wave", {})
+            front, speed = np.asarray(wave.get("front", []), float), np.asarray(wave.get("speed", []), float)
+            if front.size and front.size == speed.size:
+                ax.plot(front * UM, speed, "o-", ms=3, lw=0.6, label=f"v = {row['velocity']} m/s ({row['name']})")
+                drawn += 1
+        if drawn:
+            ax.set_xlabel("wave front position z above the wall [µm]")
+            ax.set_ylabel("wave speed V [m/s]")
+            ax.set_title(_label(series, group, True), fontsize=9)
+            ax.legend(fontsize=7)
+            _save(fig, plots, "wave_speed")
+            figures.append(("compaction-wave speed V(z) for the slowest and the fastest impact", "wave_speed"))
+        else:
+            plt.close(fig)
+            notes.append("skipped the wave speed V(z): the runs recorded no wave front")
+
+    ggroups = _gamma_groups(study, rows)
+    if not ggroups:
+        notes.append("skipped the figures against γ: the study has no surface_energy axis")
+    else:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for k, (series, group, members) in enumerate(ggroups):
+            g, y, keys, mean = _by_gamma(members, lambda r: _number(r.get("filling_final"))
+                                         / _number(r.get("filling_initial")))
+            held = np.array([bool(r.get("held_together")) for r in members])
+            ax.plot(g[held] * MJ, y[held], "o", color=f"C{k}", ms=4)
+            ax.plot(g[~held] * MJ, y[~held], "o", mfc="none", color=f"C{k}", ms=5)
+            ax.plot(keys * MJ, mean, "-", color=f"C{k}", lw=1, label=_label(series, group, True))
+        _gamma_axis(ax, [m for _, _, m in ggroups])
+        ax.set_ylabel("compaction ⟨φ⟩ / ⟨φ⟩₀ (open: body broke up)")
+        ax.legend(fontsize=7)
+        _save(fig, plots, "compaction_vs_surface_energy")
+        figures.append(("compaction against the surface energy", "compaction_vs_surface_energy"))
+
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"wspace": 0.35})
+        for k, (series, group, members) in enumerate(ggroups):
+            _, _, keys, held = _by_gamma(members, lambda r: float(bool(r.get("held_together"))))
+            _, _, _, frag = _by_gamma(members, lambda r: _number(r.get("fragment_fraction")))
+            a1.plot(keys * MJ, held, "o-", color=f"C{k}", ms=4, label=_label(series, group, True))
+            a2.plot(keys * MJ, frag, "s-", color=f"C{k}", ms=4)
+        for ax in (a1, a2):
+            _gamma_axis(ax, [m for _, _, m in ggroups])
+        a1.set_ylabel("fraction of runs that held together")
+        a1.set_ylim(-0.05, 1.05)
+        a1.legend(fontsize=7)
+        a2.set_ylabel("fraction of grains outside the largest fragment")
+        _save(fig, plots, "held_together_vs_surface_energy")
+        figures.append(("held-together fraction and fragment fraction against γ", "held_together_vs_surface_energy"))
+    return figures, notes
+
+
+def _pm(value, error, digits=4) -> str:
+    if value is None or not math.isfinite(value):
+        return "–"
+    return f"{value:.{digits}g} ± {error:.2g}" if error is not None and math.isfinite(error) else f"{value:.{digits}g}"
+
+
+NAMES = {"filling_final": "⟨φ⟩ = ⟨φ̄⟩₀ + α v", "profile_fit.phi_wall": "φ(0) against v",
+         "profile_fit.slope_a": "a against v", "length_ratio": "Z/Z₀ against v"}
+
+
+def write_report(path: str, study, rows, fits, notes, figures, failures) -> None:
+    """OUT/report.md: what ran, the fit table, the figures, the failures."""
+    lines = [f"# Parameter study `{os.path.basename(study.path)}`", "",
+             f"Base configuration `{study.base_path}`; {len(study.points)} points in "
+             f"{len(study.series)} series ({', '.join(study.series)}); {len(rows)} finished, {len(failures)} failed.",
+             "One row per finished run in `results.csv` / `results.parquet`; run folders in `runs/`.", ""]
+    speeds = [r.get("grain_steps_per_second") for r in rows if isinstance(r.get("grain_steps_per_second"), float)]
+    if speeds:
+        lines += [f"Throughput: median {np.median(speeds):.3g} grain-steps/s per run "
+                  f"(range {min(speeds):.3g} … {max(speeds):.3g}).", ""]
+    lines += ["## Fits", ""]
+    if fits:
+        group_cols = [k for k in dict.fromkeys(k for f in fits for k in f) if k not in (
+            "series", "quantity", "x", "n", "x_min", "x_max", "intercept", "intercept_error", "slope", "slope_error",
+            "phi0_bar", "phi0_bar_error", "alpha", "alpha_error")]
+        lines.append("| series | " + " | ".join(group_cols) + " | fit | n | intercept | slope [per m/s] |")
+        lines.append("|---" * (len(group_cols) + 5) + "|")
+        for f in fits:
+            lines.append(f"| {f['series']} | " + " | ".join(str(f.get(c, "")) for c in group_cols)
+                         + f" | {NAMES.get(f['quantity'], f['quantity'])} | {f['n']} | "
+                         f"{_pm(f['intercept'], f['intercept_error'])} | {_pm(f['slope'], f['slope_error'])} |")
+        lines += ["", "For the velocity law the intercept is ⟨φ̄⟩₀ and the slope α [s/m]; errors are OLS standard "
+                  "errors (adem.analysis.linear_fit). Also in `fits.json` and `fits.csv`.", ""]
+    else:
+        lines += ["No fits (see the notes).", ""]
+    lines += ["## Figures", ""]
+    for title, name in figures:
+        lines += [f"### {title}", "", f"![{title}](plots/{name}.png)", "", f"[PDF](plots/{name}.pdf)", ""]
+    if notes:
+        lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    if failures:
+        lines += ["## Failed points", "", "Rerun them with `--retry-failed`.", ""]
+        lines += [f"- `{name}`: {f.get('error')}" for name, f in failures.items()] + [""]
+    rundir.atomic_write_text(path, "\n".join(lines))
