@@ -2,10 +2,12 @@
 physics (model.md §3)."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
 import adem
+import adem.build
 from helpers import DT, PAIR_BOX, R, bonded_pair, colliding_pair, impact_setup
 
 
@@ -89,3 +91,23 @@ def test_trajectory_does_not_depend_on_the_skin_or_the_rebuild_frequency():
         assert other.observables()["contacts"] == base.observables()["contacts"]
         assert other.observables()["dissipated"] == pytest.approx(base.observables()["dissipated"], rel=1e-12)
     assert _impact(rebuild_every_step=True, steps=100).rebuilds > 100
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two Numba threads")
+def test_two_work_chunks_with_halo_buffers_give_the_one_chunk_trajectory():
+    """Chunk 1 writes forces on grains past its range into a halo buffer that the per-grain
+    pass adds: the trajectory must be the single-chunk one up to summation order."""
+    body = adem.build.porous_cuboid(40, 12, 0.2, seed=11).state
+    body.positions[:, 2] += 1.01 * R
+    state = adem.State.concatenate([body, adem.build.grain_wall(body.box)])
+    state.velocities[~state.immobile] = (0.0, 0.0, -0.5)
+    one = adem.Simulation(state.copy(), dt=DT, threads=1)
+    two = adem.Simulation(state.copy(), dt=DT, threads=2)
+    assert two._halo_f.shape[1] > 0  # the halo path is exercised
+    one.run(3000)
+    two.run(3000)
+    scale = np.abs(one.state.positions).max()
+    assert np.abs(one.state.positions - two.state.positions).max() < 1e-12 * scale
+    vscale = np.abs(one.state.velocities).max()
+    assert np.abs(one.state.velocities - two.state.velocities).max() < 1e-9 * vscale
+    assert two.observables()["contacts"] == one.observables()["contacts"] > 100

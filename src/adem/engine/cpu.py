@@ -157,21 +157,16 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t,
             t[i, 0] += tix
             t[i, 1] += tiy
             t[i, 2] += tiz
-            if j < end:
-                f[j, 0] -= fx
-                f[j, 1] -= fy
-                f[j, 2] -= fz
-                t[j, 0] += tjx
-                t[j, 1] += tjy
-                t[j, 2] += tjz
+            if j < end:  # j is this chunk's: write it directly, else into the halo
+                fj, tj, o = f, t, j
             else:
-                o = j - end
-                hf[o, 0] -= fx
-                hf[o, 1] -= fy
-                hf[o, 2] -= fz
-                ht[o, 0] += tjx
-                ht[o, 1] += tjy
-                ht[o, 2] += tjz
+                fj, tj, o = hf, ht, j - end
+            fj[o, 0] -= fx
+            fj[o, 1] -= fy
+            fj[o, 2] -= fz
+            tj[o, 0] += tjx
+            tj[o, 1] += tjy
+            tj[o, 2] += tjz
             if immobile[i]:
                 wfx += fx
                 wfy += fy
