@@ -15,3 +15,7 @@ __all__ = ["Material", "Box", "State", "__version__"]
 from .simulation import Simulation, SimulationUnstable  # noqa: E402
 
 __all__ += ["Simulation", "SimulationUnstable"]
+
+from . import analysis, build, io  # noqa: E402  (adem.io.read_lammps_data etc. after `import adem`)
+
+__all__ += ["analysis", "build", "io"]
