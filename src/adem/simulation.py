@@ -24,6 +24,7 @@ from .state import Box, State
 __all__ = ["Simulation", "SimulationUnstable"]
 
 LEVER_ARMS = {"radius": 0.0, "contact": 1.0}
+FRICTION_SCHEMES = ("explicit", "implicit")
 
 
 GRAINS_PER_THREAD = 5000
@@ -59,6 +60,8 @@ class Simulation:
         the number of work chunks, and results are bitwise reproducible for a given count.
     lever_arm : "radius" (model.md: torques with lever R_i) or "contact" (R_i − δ/2, the
         distance to the contact point, which conserves angular momentum exactly).
+    friction : "explicit" (model.md: −η u capped) or "implicit" (the per-contact implicit
+        update of adem.model.contact.implicit_damping, stable for any number of contacts).
     max_initial_overlap : a ValueError is raised if two grains start overlapping by more
         than this fraction of the smaller radius.
     max_overlap : the run stops with SimulationUnstable if an overlap exceeds this fraction
@@ -69,12 +72,14 @@ class Simulation:
 
     def __init__(self, state: State, material: Material | None = None, dt: float = 5e-11, *,
                  wall: State | None = None, skin: float | None = None, threads: int | None = None,
-                 lever_arm: str = "radius", max_initial_overlap: float = 0.01, max_overlap: float = 0.5,
+                 lever_arm: str = "radius", friction: str = "explicit", max_initial_overlap: float = 0.01, max_overlap: float = 0.5,
                  rebuild_every_step: bool = False, check_time_step: bool = True, _checkpoint: dict | None = None):
         if not isinstance(state, State):
             raise TypeError(f"state must be an adem.State, got {type(state).__name__}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite time step > 0 s, got {dt!r}")
+        if friction not in FRICTION_SCHEMES:
+            raise ValueError(f"friction must be one of {FRICTION_SCHEMES}, got {friction!r}")
         if lever_arm not in LEVER_ARMS:
             raise ValueError(f"lever_arm must be one of {sorted(LEVER_ARMS)}, got {lever_arm!r}")
         for name, value in (("max_initial_overlap", max_initial_overlap), ("max_overlap", max_overlap)):
@@ -94,6 +99,7 @@ class Simulation:
         if not 1 <= self.threads <= numba.config.NUMBA_NUM_THREADS:
             raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {threads!r}")
         self.lever_arm = lever_arm
+        self.friction = friction
         self.max_overlap = float(max_overlap)
         self.rebuild_every_step = bool(rebuild_every_step)
         neighbors.check_box(self.state.box.lx, self.state.box.ly, float(self.state.radii.max()), self.skin)
@@ -103,7 +109,8 @@ class Simulation:
         m = self.material
         eta_t, eta_r, eta_w = m.damping(self.dt)
         self.params = np.array([m.reduced_modulus, m.shear_modulus, m.damping_time, m.gamma_eff,
-                                m.rolling_length, eta_t, eta_r, eta_w, LEVER_ARMS[lever_arm]])
+                                m.rolling_length, eta_t, eta_r, eta_w, LEVER_ARMS[lever_arm],
+                                self.dt if friction == "implicit" else 0.0])
         n = len(self.state)
         self.n_chunks = self.threads if _checkpoint is None else _checkpoint["n_chunks"]
         self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
@@ -162,7 +169,11 @@ class Simulation:
         self.rebuilds += 1
 
     def _chunk_pairs(self) -> None:
-        """Split the pair list into the work chunks, with their halo buffers."""
+        """Split the pair list into the work chunks, with their halo buffers, and count each
+        grain's listed pairs Z for the implicit friction (Z/m, Z/I)."""
+        n = len(self.state)
+        z = np.bincount(self._pairs[0], minlength=n) + np.bincount(self._pairs[1], minlength=n)
+        self._coupling = (z * self._g.inv_m, z * self._g.inv_i)
         self._bounds, self._owner_end, halo = cpu.pair_chunks(self._pairs[0], self._pairs[1], len(self.state),
                                                               self.n_chunks)
         self._halo_f = np.zeros((self.n_chunks, halo, 3))
@@ -204,7 +215,7 @@ class Simulation:
         g = self._g
         self._set_threads()
         bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
-                                  self._bounds, self.params, self._memory, self._owner_end, self._halo_f, self._halo_t,
+                                  self._bounds, self.params, self._memory, *self._coupling, self._owner_end, self._halo_f, self._halo_t,
                                   self._chunk_acc, self._acc,
                                   self.max_overlap)
         g.pull(self.state, self.forces, self.torques)
@@ -274,7 +285,7 @@ class Simulation:
             completed, status = cpu.advance(
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
                 g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
-                self.params, self._memory, self._owner_end, self._halo_f, self._halo_t, self._chunk_acc,
+                self.params, self._memory, *self._coupling, self._owner_end, self._halo_f, self._halo_t, self._chunk_acc,
                 self._chunk_max, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
@@ -294,14 +305,14 @@ class Simulation:
 
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
-                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t), memory=self._memory.copy(),
+                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t, self._coupling), memory=self._memory.copy(),
                     step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
         self._g = snap["grains"]
         self._acc[:] = snap["acc"]
         self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
-        self._bounds, self._owner_end, self._halo_f, self._halo_t = snap["chunks"]
+        self._bounds, self._owner_end, self._halo_f, self._halo_t, self._coupling = snap["chunks"]
         self._memory = snap["memory"]
         self.step = snap["step"]
         self._g.pull(self.state, self.forces, self.torques)
@@ -346,7 +357,8 @@ class Simulation:
             for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), self._pairs):
                 h.create_dataset(f"sim/{name}", data=arr)
             h.attrs["material"] = repr(self.material.to_dict())
-            for name in ("dt", "skin", "threads", "n_chunks", "lever_arm", "max_overlap", "step", "rebuilds"):
+            for name in ("dt", "skin", "threads", "n_chunks", "lever_arm", "friction", "max_overlap", "step",
+                         "rebuilds"):
                 h.attrs[name] = getattr(self, name)
             h.attrs["rebuild_every_step"] = self.rebuild_every_step
             h.attrs["adem_version"] = __version__
@@ -379,7 +391,7 @@ class Simulation:
         sim.__init__(state, material, float(attrs["dt"]), skin=float(attrs["skin"]),
                      threads=threads if threads is not None else min(int(attrs["threads"]),
                                                                      numba.config.NUMBA_NUM_THREADS),
-                     lever_arm=str(attrs["lever_arm"]), max_overlap=float(attrs["max_overlap"]),
+                     lever_arm=str(attrs["lever_arm"]), friction=str(attrs["friction"]), max_overlap=float(attrs["max_overlap"]),
                      rebuild_every_step=bool(attrs["rebuild_every_step"]), _checkpoint=ck)
         return sim
 

@@ -53,7 +53,8 @@ _drop_stale_cache()
 
 # The contact law's plain functions, compiled in place so that they call each other compiled.
 for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
-              "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion"):
+              "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion",
+              "implicit_damping"):
     setattr(contact, _name, njit(cache=True, inline="always")(getattr(contact, _name)))
 _pair = njit(cache=True, inline="always")(contact.pair_interaction)
 _closing = njit(cache=True, inline="always")(contact.closing_power)
@@ -107,7 +108,7 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max):
 
 
 @njit(cache=True, parallel=True)
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t,
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi, f, t,
                 owner_end, halo_f, halo_t, chunk_acc, overlap_limit):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
@@ -144,7 +145,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t,
             (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
              el, ad, pw_n, pw_s, pw_r, pw_w, delta) = _pair(
                 dx, dy, dz, ri, rj, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k)
+                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k, zm[i], zm[j], zi[i], zi[j])
             p_n += pw_n
             p_s += pw_s
             p_r += pw_r
@@ -270,13 +271,13 @@ def _collect(chunk_acc, acc, dt):
 
 
 @njit(cache=True)
-def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g,
+def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi,
                     owner_end, halo_f, halo_t, chunk_acc, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force."""
     f[:] = f_ext
     t[:] = 0.0
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t, owner_end, halo_f, halo_t,
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi, f, t, owner_end, halo_f, halo_t,
                 chunk_acc, overlap_limit)
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
@@ -285,8 +286,8 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, boun
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, owner_end, halo_f, halo_t, chunk_acc, chunk_max,
-            acc, overlap_limit):
+            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, zm, zi, owner_end, halo_f, halo_t, chunk_acc,
+            chunk_max, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
     On entry f, t hold the forces of the last evaluation, or (resume=True) the step has
@@ -304,8 +305,8 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
         if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, f, t, owner_end, halo_f, halo_t,
-                    chunk_acc, overlap_limit)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi, f, t, owner_end, halo_f,
+                    halo_t, chunk_acc, overlap_limit)
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP

@@ -41,9 +41,14 @@ import itertools
 import math
 import os
 import re
+import shutil
 import time
 import tomllib
 
+try:
+    import fcntl
+except ImportError:  # not POSIX: no lock against two studies on one folder
+    fcntl = None
 import numpy as np
 
 from ..analysis import fit_velocity_law, linear_fit
@@ -273,23 +278,25 @@ def load_study(path) -> Study:
 
 
 # ----------------------------------------------------------------------------- one point (a Dask task)
-def run_point(config_path: str, run_dir: str, action: str) -> dict:
-    """Run one point: ``action`` "start" (a fresh run folder) or "resume" (continue from the
-    newest checkpoint, or start afresh if there is none).  Runs on a Dask worker; returns a
-    small summary and never raises for a failure of the run itself."""
+def run_point(config_path: str, run_dir: str) -> dict:
+    """Run one point in ``run_dir``: continue it from its newest checkpoint if the folder holds
+    an interrupted run ("running"), otherwise start it afresh from ``config_path``.  Runs on a
+    Dask worker (so a task that Dask reschedules after a worker died continues the run);
+    returns a small summary and never raises for a failure of the run itself."""
     from .impact import resume_run, start_run
 
     t0 = time.perf_counter()
     try:
-        has_checkpoint = bool(glob.glob(os.path.join(run_dir, "checkpoints", "step_*.h5")))
-        if action == "resume" and has_checkpoint:
+        interrupted = (_status(run_dir).get("state") == "running"
+                       and bool(glob.glob(os.path.join(run_dir, "checkpoints", "step_*.h5"))))
+        results = None
+        if interrupted:
             try:
                 results = resume_run(run_dir, progress=False)
             except FileNotFoundError as exc:
                 if "no usable checkpoint" not in str(exc):
                     raise
-                results = start_run(config_path, run_dir, force=True, progress=False)
-        else:
+        if results is None:
             results = start_run(config_path, run_dir, force=True, progress=False)
     except Exception as exc:  # noqa: BLE001 - the study records every failure and goes on
         return {"state": "failed", "error": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - t0,
@@ -364,10 +371,21 @@ def run_study(study_path, out_dir, scheduler: str | None = None, workers: int | 
     Returns a summary: points, finished, failed (name → error), ran, skipped, and the paths
     of the collected outputs.
     """
-    from tqdm import tqdm
-
     study = load_study(study_path)
     out_dir = os.path.abspath(os.fspath(out_dir))
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, ".study.lock"), "w") as lock:
+        try:
+            if fcntl is not None:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StudyError(f"{out_dir}: another adem study is running on this folder") from None
+        return _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_failed, progress)
+
+
+def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_failed, progress) -> dict:
+    from tqdm import tqdm
+
     runs, points_dir = os.path.join(out_dir, "runs"), os.path.join(out_dir, "points")
     os.makedirs(runs, exist_ok=True)
     os.makedirs(points_dir, exist_ok=True)
@@ -421,11 +439,12 @@ def run_study(study_path, out_dir, scheduler: str | None = None, workers: int | 
             skipped.append(point.name)
             log(f"skip {point.name} (finished)", echo=False)
             continue
-        action, verb = (("start", "retry") if failed_before else ("resume", "resume") if state == "running"
-                        else ("start", "run"))
+        if failed_before and os.path.isdir(run_dir):
+            shutil.rmtree(run_dir)            # a retry starts afresh
+        verb = "retry" if failed_before else "resume" if state == "running" else "run"
         config_path = os.path.join(points_dir, f"{point.name}.toml")
         rundir.atomic_write_text(config_path, f"# study {study.path}, point {point.name}\n" + dump_toml(config))
-        todo.append((point, config_path, run_dir, action, verb))
+        todo.append((point, config_path, run_dir, verb))
     rundir.write_json(fail_path, failures)
     log(f"study {study.path}: {len(study.points)} points, {len(skipped)} skipped, {len(todo)} to run "
         f"({sum(t[3] == 'resume' for t in todo)} resumed)")
@@ -444,9 +463,9 @@ def run_study(study_path, out_dir, scheduler: str | None = None, workers: int | 
             log(f"dask: {layout}; {threads} Numba thread(s) per run"
                 + ("" if use_resource else f"; workers without the {RESOURCE} resource run one point per thread"))
             futures = {}
-            for point, config_path, run_dir, action, verb in todo:
+            for point, config_path, run_dir, verb in todo:
                 log(f"{verb} {point.name}", echo=False)
-                future = client.submit(run_point, config_path, run_dir, action, key=f"adem-{point.name}-{os.urandom(4).hex()}",
+                future = client.submit(run_point, config_path, run_dir, key=f"adem-{point.name}-{os.urandom(4).hex()}",
                                        pure=False, retries=0, resources={RESOURCE: 1} if use_resource else None)
                 futures[future] = point
             from dask.distributed import as_completed

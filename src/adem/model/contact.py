@@ -15,6 +15,7 @@ Parameter vector ``p`` (float64 array) used by :func:`pair_interaction`:
     p[6] η_r    rolling damping                      [kg m²/s]
     p[7] η_w    twisting damping                     [kg m²/s]
     p[8] lever  0: torque lever arm R_i (model.md);  1: distance to the contact point R_i − δ/2
+    p[9] Δt     0: explicit viscous friction (model.md);  Δt [s]: implicit (see implicit_damping)
 
 Dissipated energy.  With velocity Verlet the force F_k evaluated at step k (from the
 half-step velocities u_{k−1/2}) acts through two half kicks whose exact work is
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 import math
 
-N_PARAMS = 9
+N_PARAMS = 10
 # per-pair memory g[k, :]: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
 N_MEMORY = 9
 _ONE_THIRD_PI = 1.0 / (3.0 * math.pi)
@@ -67,6 +68,20 @@ def regularised_friction(ux, uy, uz, eta, cap):
         return -eta * ux, -eta * uy, -eta * uz
     s = -cap / math.sqrt(u2)
     return s * ux, s * uy, s * uz
+
+
+def implicit_damping(eta, dt, coupling):
+    """Damping constant of the per-contact implicit (Jacobi) update: η / (1 + η Δt κ).
+
+    The explicit viscous force −η u relaxes the contact's relative motion u at the rate
+    η κ_c, κ_c its inverse inertia (1/m_i + 1/m_j + l_i²/I_i + l_j²/I_j for sliding,
+    1/I_i + 1/I_j for rolling and twisting), and contacts sharing a grain add up: with
+    η Δt Σκ > 2 the update overshoots and grows.  Solving −η u_new with u_new = u − Δt κ F
+    for the worst case of all contacts of both grains acting together (κ = Z_i/m_i + … with
+    Z the grains' listed pairs) gives this η_eff; η_eff Δt κ < 1 whatever the number of
+    contacts, and η_eff → η as Δt → 0 at fixed physical η.
+    """
+    return eta / (1.0 + eta * dt * coupling)
 
 
 def sliding_limit(a, shear_modulus):
@@ -140,8 +155,11 @@ def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wi
 
 def pair_interaction(dx, dy, dz, ri, rj,
                      vix, viy, viz, vjx, vjy, vjz,
-                     wix, wiy, wiz, wjx, wjy, wjz, p, g, k):
+                     wix, wiy, wiz, wjx, wjy, wjz, p, g, k, zmi, zmj, zii, zij):
     """Everything one contact does, for centres separated by (dx, dy, dz) = x_j − x_i.
+
+    zm, zi : Z/m [1/kg] and Z/I [1/(kg m²)] of grains i and j (Z their listed pairs; 0 for
+    immobile grains), used by the implicit friction update only.
 
     ``g[k]`` is the pair's memory of its last evaluation (module docs); it is read and
     overwritten.  Returns a tuple of 16 floats: force on i (3) [N], torque on i (3) [N m],
@@ -167,15 +185,22 @@ def pair_interaction(dx, dy, dz, ri, rj,
         f_el, f_damp = normal_force(delta, v_n, a, modulus, p[2])
         f_adh = pull_off_force(r_red, p[3])
         fn = f_el + f_damp - f_adh
-        ftx, fty, ftz = regularised_friction(vtx, vty, vtz, p[5], sliding_limit(a, shear))
+        eta_t = p[5]
+        eta_r = p[6]
+        eta_w = p[7]
+        if p[9] > 0.0:
+            eta_t = implicit_damping(eta_t, p[9], zmi + zmj + li * li * zii + lj * lj * zij)
+            eta_r = implicit_damping(eta_r, p[9], zii + zij)
+            eta_w = implicit_damping(eta_w, p[9], zii + zij)
+        ftx, fty, ftz = regularised_friction(vtx, vty, vtz, eta_t, sliding_limit(a, shear))
         fx = -fn * nx + ftx
         fy = -fn * ny + fty
         fz = -fn * nz + ftz
         cx = ny * ftz - nz * fty  # n × F_t
         cy = nz * ftx - nx * ftz
         cz = nx * fty - ny * ftx
-        trx, try_, trz = regularised_friction(wrx, wry, wrz, p[6], rolling_limit(f_adh, p[4]))
-        tw = twisting_torque(ww, p[7], twisting_limit(a, shear))
+        trx, try_, trz = regularised_friction(wrx, wry, wrz, eta_r, rolling_limit(f_adh, p[4]))
+        tw = twisting_torque(ww, eta_w, twisting_limit(a, shear))
         tix = li * cx + trx + tw * nx
         tiy = li * cy + try_ + tw * ny
         tiz = li * cz + trz + tw * nz
