@@ -281,3 +281,17 @@ def test_a_ring_with_one_loose_grain_held_together():
     assert result.sizes.tolist() == [199, 1] and result.fraction_outside_largest == pytest.approx(1 / 200)
     assert result.held_together and not fragments(positions, R, box, threshold=0.001).held_together
     assert len(contact_pairs(ring, R, box)[0]) == 199                 # the closing bond is counted
+
+
+def test_kinetic_plateau_flags_an_energy_that_stops_decaying():
+    from adem.analysis import kinetic_plateau
+
+    t = np.linspace(0.0, 1e-4, 101)
+    decaying = 1e-14 * np.exp(-t / 5e-6)
+    stalled = np.maximum(decaying, 1e-20 * (1 + 0.01 * np.sin(t * 1e6)))
+    assert kinetic_plateau(t, decaying, 1e-14).plateau is False
+    check = kinetic_plateau(t, stalled, 1e-14)
+    assert check.plateau is True and check.decades < 0.3 and check.kinetic_fraction == pytest.approx(1e-6, rel=0.02)
+    # a plateau far below the floor is rest, not a defect; too short a series tells nothing
+    assert kinetic_plateau(t, np.full_like(t, 1e-40), 1e-14).plateau is False
+    assert kinetic_plateau(t[:5], stalled[:5], 1e-14) is None

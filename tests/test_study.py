@@ -115,7 +115,7 @@ def test_study_file_errors_name_the_key(tmp_path, text, words):
 
 
 def test_run_point_reports_a_failure_instead_of_raising(tmp_path):
-    out = study.run_point(str(tmp_path / "nothing.toml"), str(tmp_path / "run"), "start")
+    out = study.run_point(str(tmp_path / "nothing.toml"), str(tmp_path / "run"))
     assert out["state"] == "failed" and "no such configuration file" in out["error"]
 
 

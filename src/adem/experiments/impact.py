@@ -71,8 +71,9 @@ def build_simulation(config: dict, body: State | None = None) -> Simulation:
     body = State(positions, body.radii, body.box, densities=body.densities, ids=body.ids)
     wall = grain_wall(body.box, config["impact"]["wall_lattice"], material=material)
     threads = config["run"]["threads"] or None
-    sim = Simulation(body, material, config["run"]["dt"], wall=wall, skin=config["run"]["skin"] * material.radius,
-                     threads=threads)
+    run = config["run"]
+    sim = Simulation(body, material, run["dt"], wall=wall, skin=run["skin"] * material.radius, threads=threads,
+                     friction=run["friction"], lever_arm=run["lever_arm"])
     sim.launch((0.0, 0.0, -config["impact"]["velocity"]))
     return sim
 
@@ -232,7 +233,12 @@ def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh:
         "wall_clock_seconds": wall_clock,
         "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None})
     _log(run_dir, f"finished at step {sim.step} (t = {sim.time:.4e} s, settled: {settled})")
-    return analyze_run(run_dir)
+    results = analyze_run(run_dir)
+    if results.get("kinetic_plateau"):
+        _log(run_dir, "WARNING: the kinetic energy stopped decaying at "
+                      f"{results['energy']['final_kinetic_fraction']:.3e} of the impact energy: the body does not "
+                      "come to rest (see model.md §3 on the explicit viscous friction; try friction = 'implicit')")
+    return results
 
 
 # ----------------------------------------------------------------------------- analysis
@@ -282,9 +288,14 @@ def measure(initial: State, final: State, series: dict, config: dict) -> dict:
     if series.get("total_energy") is not None and series["total_energy"].size:
         e_impact = impact_energy(initial, config["impact"]["velocity"])
         drift = series["total_energy"] - series["total_energy"][0]
+        kinetic = series["kinetic_translational"] + series["kinetic_rotational"]
         out["energy"] = {"impact_energy": e_impact, "budget_error": float(np.max(np.abs(drift)) / e_impact),
-                         "final_kinetic_fraction": float((series["kinetic_translational"][-1]
-                                                          + series["kinetic_rotational"][-1]) / e_impact)}
+                         "final_kinetic_fraction": float(kinetic[-1] / e_impact)}
+        passed = np.flatnonzero(series["wave_passed"] > 0)
+        rest = analysis.kinetic_plateau(series["time"], kinetic, e_impact,
+                                        since=series["time"][passed[0]] if passed.size else None)
+        out["kinetic_plateau"] = None if rest is None else rest.plateau
+        out["kinetic_decay_last_window_decades"] = None if rest is None else rest.decades
     return out
 
 

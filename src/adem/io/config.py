@@ -49,6 +49,14 @@ def _lattice(v):
     return None if v in ("square", "hex") else "'square' or 'hex'"
 
 
+def _friction(v):
+    return None if v in ("explicit", "implicit") else "'explicit' or 'implicit'"
+
+
+def _lever(v):
+    return None if v in ("radius", "contact") else "'radius' or 'contact'"
+
+
 def _material_keys() -> dict:
     silica = Material.silica()
     docs = {"radius": "m", "density": "kg/m³", "youngs_modulus": "Pa", "poisson_ratio": "-",
@@ -90,6 +98,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "observe_every": Key(int, 1000, check=_positive, doc="steps between time-series rows"),
         "threads": Key(int, 0, check=_non_negative, doc="Numba threads, 0 = all cores"),
         "skin": Key((int, float), 0.1, check=_positive, doc="Verlet skin, in grain radii"),
+        "friction": Key(str, "explicit", check=_friction, doc="viscous friction update: 'explicit' or 'implicit'"),
+        "lever_arm": Key(str, "radius", check=_lever, doc="torque lever arm: 'radius' (model.md) or 'contact'"),
     },
     "analysis": {
         "slice_thickness": Key((int, float), 5.3, check=_positive, doc="filling-profile slices, in grain radii"),
