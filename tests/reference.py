@@ -47,9 +47,9 @@ def constants(material, dt: float, lever_arm: str = "radius") -> Constants:
         A=material.damping_time,
         gamma_eff=2.0 * material.surface_energy,
         xi=material.rolling_length,
-        eta_t=pick(material.sliding_damping, 0.1 * m / dt),
-        eta_r=pick(material.rolling_damping, 0.1 * inertia / dt),
-        eta_w=pick(material.twisting_damping, 0.1 * inertia / dt),
+        eta_t=pick(material.sliding_damping, 0.1 * m / material.damping_time_step),
+        eta_r=pick(material.rolling_damping, 0.1 * inertia / material.damping_time_step),
+        eta_w=pick(material.twisting_damping, 0.1 * inertia / material.damping_time_step),
         contact_lever={"radius": False, "contact": True}[lever_arm],
     )
 

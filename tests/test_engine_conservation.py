@@ -228,7 +228,7 @@ def test_rigidly_rotating_bonded_pair_slides_only_with_the_radius_lever_arm(leve
     sim = adem.Simulation(state, dt=DT, threads=1, lever_arm=lever)
     steps = 200
     sim.run(steps)
-    eta_t = SILICA.damping(DT)[0]
+    eta_t = SILICA.damping()[0]
     dissipated = sim.observables()["dissipated_sliding"]
     if lever == "radius":
         assert dissipated == pytest.approx(eta_t * (delta * 1e5) ** 2 * steps * DT, rel=1e-2)

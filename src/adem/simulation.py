@@ -107,7 +107,7 @@ class Simulation:
             self._check_time_step()
 
         m = self.material
-        eta_t, eta_r, eta_w = m.damping(self.dt)
+        eta_t, eta_r, eta_w = m.damping()
         self.params = np.array([m.reduced_modulus, m.shear_modulus, m.damping_time, m.gamma_eff,
                                 m.rolling_length, eta_t, eta_r, eta_w, LEVER_ARMS[lever_arm],
                                 self.dt if friction == "implicit" else 0.0])

@@ -61,13 +61,14 @@ def _material_keys() -> dict:
     silica = Material.silica()
     docs = {"radius": "m", "density": "kg/m³", "youngs_modulus": "Pa", "poisson_ratio": "-",
             "surface_energy": "J/m², γ of one surface", "damping_time": "s, viscoelastic A",
-            "rolling_length": "m, ξ", "sliding_damping": "kg/s, η_t (default 0.1 m/Δt)",
-            "rolling_damping": "kg m²/s, η_r (default 0.1 I/Δt)", "twisting_damping": "kg m²/s, η_w (default 0.1 I/Δt)"}
+            "rolling_length": "m, ξ", "sliding_damping": "kg/s, η_t (default 0.1 m/Δt_d)",
+            "rolling_damping": "kg m²/s, η_r (default 0.1 I/Δt_d)", "twisting_damping": "kg m²/s, η_w (default 0.1 I/Δt_d)",
+            "damping_time_step": "s, Δt_d the default damping constants are resolved from (not the run's dt)"}
     keys = {}
     for field in dataclasses.fields(Material):
         default = getattr(silica, field.name)
         check = _poisson if field.name == "poisson_ratio" else (
-            _positive if field.name in ("radius", "density", "youngs_modulus") else _non_negative)
+            _positive if field.name in ("radius", "density", "youngs_modulus", "damping_time_step") else _non_negative)
         keys[field.name] = Key((int, float), default, check=check, doc=docs[field.name])
     return keys
 

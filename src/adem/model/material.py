@@ -42,9 +42,13 @@ class Material:
     surface_energy    γ  [J/m²]   of one surface; γ_eff = 2γ
     damping_time      A  [s]      viscoelastic dissipation time of the normal force
     rolling_length    ξ  [m]      rolling yield distance; D_r = 2 f_adh ξ
-    sliding_damping   η_t [kg/s]      None: 0.1 m/Δt of the run
-    rolling_damping   η_r [kg m²/s]   None: 0.1 I/Δt of the run
-    twisting_damping  η_w [kg m²/s]   None: 0.1 I/Δt of the run
+    sliding_damping   η_t [kg/s]      None: 0.1 m/Δt_d
+    rolling_damping   η_r [kg m²/s]   None: 0.1 I/Δt_d
+    twisting_damping  η_w [kg m²/s]   None: 0.1 I/Δt_d
+    damping_time_step Δt_d [s]        the time step the default damping constants are
+                      resolved from: the reference 50 ps of model.md, so that a run with
+                      another Δt keeps the physics of the reference one (model.md §2 ties
+                      them to "its time step"; we fix them as physical inputs instead)
     """
 
     radius: float = 0.76e-6
@@ -57,9 +61,10 @@ class Material:
     sliding_damping: float | None = None
     rolling_damping: float | None = None
     twisting_damping: float | None = None
+    damping_time_step: float = 50e-12
 
     def __post_init__(self) -> None:
-        for name in ("radius", "density", "youngs_modulus"):
+        for name in ("radius", "density", "youngs_modulus", "damping_time_step"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         for name in ("surface_energy", "damping_time", "rolling_length"):
             object.__setattr__(self, name, _positive(name, getattr(self, name), allow_zero=True))
@@ -128,13 +133,13 @@ class Material:
         """D_r = 2 f_adh ξ [N m]."""
         return 2.0 * self.pull_off_force * self.rolling_length
 
-    def damping(self, dt: float) -> tuple[float, float, float]:
-        """(η_t [kg/s], η_r [kg m²/s], η_w [kg m²/s]) for a run with time step ``dt`` [s].
+    def damping(self) -> tuple[float, float, float]:
+        """(η_t [kg/s], η_r [kg m²/s], η_w [kg m²/s]).
 
-        Explicit values win; otherwise η_t = 0.1 m/Δt and η_r = η_w = 0.1 I/Δt (model.md §2).
+        Explicit values win; otherwise η_t = 0.1 m/Δt_d and η_r = η_w = 0.1 I/Δt_d with
+        Δt_d = ``damping_time_step`` (model.md §2 with its reference Δt).
         """
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite time step > 0 s, got {dt!r}")
+        dt = self.damping_time_step
         eta_t = self.sliding_damping if self.sliding_damping is not None else 0.1 * self.mass / dt
         eta_r = self.rolling_damping if self.rolling_damping is not None else 0.1 * self.moment_of_inertia / dt
         eta_w = self.twisting_damping if self.twisting_damping is not None else 0.1 * self.moment_of_inertia / dt
