@@ -169,3 +169,48 @@ def test_explicit_damping_constants_override_the_time_step_defaults():
     _close(sim.torques[0], -2e-19 * 10 * e, 2e-18)
     sim = adem.Simulation(bonded_pair(angular_velocities=[5 * n, -5 * n]), material=material, dt=DT / 2, threads=1)
     _close(sim.torques[0], -3e-19 * 10 * n, 3e-18)
+
+
+# ------------------------------------------------------------------ implicit friction update
+def _implicit_sim(state, dt=DT):
+    return adem.Simulation(state, dt=dt, threads=1, friction="implicit")
+
+
+def test_implicit_sliding_uses_the_closed_form_effective_damping():
+    """One bond, Z = 1 pair per grain: η_eff = η_t / (1 + η_t Δt (2/m + 2R²/I))."""
+    speed = 1e-3
+    sim = _implicit_sim(bonded_pair(velocities=[0.5 * speed * e, -0.5 * speed * e]))
+    m, inertia = SILICA.mass, SILICA.moment_of_inertia
+    eta_eff = ETA_T / (1 + ETA_T * DT * (2 / m + 2 * R**2 / inertia))
+    _close(sim.forces[0], -eta_eff * speed * e, eta_eff * speed)
+
+
+def test_implicit_rolling_and_twisting_use_the_closed_form_effective_damping():
+    rate = 10.0
+    sim = _implicit_sim(bonded_pair(angular_velocities=[0.5 * rate * (e + n), -0.5 * rate * (e + n)]))
+    inertia = SILICA.moment_of_inertia
+    eta_r = ETA_R / (1 + ETA_R * DT * 2 / inertia)
+    eta_w = ETA_W / (1 + ETA_W * DT * 2 / inertia)
+    _close(sim.torques[0], -eta_r * rate * e - eta_w * rate * n, eta_r * rate)
+
+
+def test_implicit_friction_converges_to_the_explicit_one_as_dt_shrinks():
+    """At fixed physical η the two updates differ by the factor 1 + η Δt κ → 1."""
+    speed = 1e-3
+    ratios = []
+    for dt in (5e-11, 5e-12, 5e-13):
+        state = bonded_pair(velocities=[0.5 * speed * e, -0.5 * speed * e])
+        explicit = adem.Simulation(state.copy(), dt=dt, threads=1).forces[0]
+        implicit = _implicit_sim(state.copy(), dt).forces[0]
+        ratios.append(np.linalg.norm(implicit) / np.linalg.norm(explicit))
+    kappa = 2 / SILICA.mass + 2 * R**2 / SILICA.moment_of_inertia
+    expected = [1.0 / (1.0 + ETA_T * dt * kappa) for dt in (5e-11, 5e-12, 5e-13)]
+    assert ratios == pytest.approx(expected, rel=1e-9)
+    assert 1.0 - ratios[2] < 0.01  # within 1 % of the explicit force at Δt = 0.5 ps
+
+
+def test_implicit_friction_keeps_a_pair_with_a_small_partner_at_rest():
+    """The configuration on which the explicit update is unstable (eigenvalue 2.78 > 2)."""
+    sim = _implicit_sim(bonded_pair(radii=(R, 0.6 * R)))
+    sim.run(2000)
+    assert sim.observables()["kinetic"] < 1e-30
