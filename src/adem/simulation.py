@@ -165,7 +165,7 @@ class Simulation:
         self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
         self._x_ref = g.x.copy()
         self._chunk_pairs()
-        self._memory = np.zeros((len(self._pairs[0]), contact.N_MEMORY))
+        self._memory = np.zeros((len(self._pairs[0]), contact.N_MEMORY), dtype=contact.MEMORY_DTYPE)
         self.rebuilds += 1
 
     def _chunk_pairs(self) -> None:

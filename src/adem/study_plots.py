@@ -142,9 +142,6 @@ def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple
                 color = f"C{drawn}"
                 ax.plot(front * UM, speed, "o", ms=3, color=color, alpha=0.7,
                         label=f"v = {row['velocity']} m/s ({row['name']})")
-                if isinstance(wave.get("mean_speed"), float):
-                    ax.axhline(wave["mean_speed"], color=color, ls="--", lw=1,
-                               label=f"mean front speed {wave['mean_speed']:.3g} m/s")
                 drawn += 1
         if drawn:
             ax.set_xlabel("wave front position z above the wall [µm]")

@@ -371,6 +371,9 @@ def run_study(study_path, out_dir, scheduler: str | None = None, workers: int | 
     Returns a summary: points, finished, failed (name → error), ran, skipped, and the paths
     of the collected outputs.
     """
+    for name, value in (("workers", workers), ("threads_per_worker", threads_per_worker)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise StudyError(f"{name} must be a whole number >= 1, got {value!r}")
     study = load_study(study_path)
     out_dir = os.path.abspath(os.fspath(out_dir))
     os.makedirs(out_dir, exist_ok=True)
@@ -439,8 +442,8 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
             skipped.append(point.name)
             log(f"skip {point.name} (finished)", echo=False)
             continue
-        if failed_before and os.path.isdir(run_dir):
-            shutil.rmtree(run_dir)            # a retry starts afresh
+        if failed_before and state != "running" and os.path.isdir(run_dir):
+            shutil.rmtree(run_dir)            # a retry starts afresh, unless the run was cut off (worker died)
         verb = "retry" if failed_before else "resume" if state == "running" else "run"
         config_path = os.path.join(points_dir, f"{point.name}.toml")
         rundir.atomic_write_text(config_path, f"# study {study.path}, point {point.name}\n" + dump_toml(config))

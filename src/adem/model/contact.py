@@ -31,6 +31,9 @@ import math
 N_PARAMS = 10
 # per-pair memory g[k, :]: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
 N_MEMORY = 9
+# The memory only feeds the dissipated-energy bookkeeping, never the dynamics: float32
+# (relative rounding 6e-8 of one step's dissipated work) halves its memory traffic.
+MEMORY_DTYPE = "float32"
 _ONE_THIRD_PI = 1.0 / (3.0 * math.pi)
 
 
