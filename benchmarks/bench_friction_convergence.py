@@ -1,0 +1,72 @@
+"""Does the compaction converge in Δt at fixed physical damping, with each friction update?
+
+Runs the wall impact of a small slab (default 40R × 10R × 10R, φ = 0.2, 0.3 m/s) at
+Δt = 50, 25 and 12.5 ps with the implicit and the explicit friction update, plus other
+seeds at 50 ps for the seed-to-seed scatter, and prints Z/Z0, ⟨φ⟩, φ(0), a, the final
+kinetic energy and the wave-front history.  The damping constants are fixed physical
+inputs (Material.damping_time_step = 50 ps), so only the numerics change with Δt.
+
+    .venv/bin/python benchmarks/bench_friction_convergence.py [--time 6e-5] [--length 40] [--width 10]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from adem.experiments import impact
+from adem.io.config import resolve_config
+
+
+def one_run(length, width, seed, velocity, dt, friction, sim_time, observe_every_s=1e-6):
+    config = resolve_config({"aggregate": {"length": length, "width": width, "filling": 0.2, "seed": seed},
+                             "impact": {"velocity": velocity},
+                             "run": {"dt": dt, "friction": friction, "threads": 1}})
+    sim = impact.build_simulation(config)
+    initial = sim.state.copy()
+    rows = []
+    every = int(round(observe_every_s / dt))
+    sim.attach(lambda s: rows.append(impact.observe(s, config)), every=every)
+    rows.append(impact.observe(sim, config))
+    t0 = time.perf_counter()
+    sim.run(int(round(sim_time / dt)))
+    wall = time.perf_counter() - t0
+    series = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    res = impact.measure(initial, sim.state, series, config)
+    fit = res["profile_fit"]
+    return {"friction": friction, "dt": dt, "seed": seed, "length_ratio": res["length_ratio"],
+            "filling_final": res["filling_final"], "phi_wall": fit.get("phi_wall"), "slope_a": fit.get("slope_a"),
+            "kinetic_fraction": res["energy"]["final_kinetic_fraction"], "kinetic_plateau": res["kinetic_plateau"],
+            "front_times": series["time"].tolist(), "fronts": series["wave_front"].tolist(),
+            "wall_seconds": wall, "grains": len(sim.state)}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--time", type=float, default=6e-5, help="simulated time per run [s]")
+    p.add_argument("--length", type=float, default=40)
+    p.add_argument("--width", type=float, default=10)
+    p.add_argument("--velocity", type=float, default=0.3)
+    p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out", "friction_convergence.json"))
+    a = p.parse_args(argv)
+    runs = []
+    cases = [(f, dt, 1) for f in ("implicit", "explicit") for dt in (5e-11, 2.5e-11, 1.25e-11)]
+    cases += [("implicit", 5e-11, s) for s in (2, 3)]
+    for friction, dt, seed in cases:
+        r = one_run(a.length, a.width, seed, a.velocity, dt, friction, a.time)
+        runs.append(r)
+        print(f"{friction:8s} dt={dt * 1e12:5.1f} ps seed={seed}  Z/Z0={r['length_ratio']:.5f}  "
+              f"<phi>={r['filling_final']:.5f}  phi(0)={r['phi_wall']:.4f}  a={r['slope_a']:.3e}  "
+              f"K/E0={r['kinetic_fraction']:.2e}  plateau={r['kinetic_plateau']}  ({r['wall_seconds']:.0f} s)",
+              flush=True)
+    os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    with open(a.out, "w") as fh:
+        json.dump(runs, fh, indent=1)
+    print(f"written {a.out}")
+
+
+if __name__ == "__main__":
+    main()
