@@ -43,7 +43,6 @@ import os
 import re
 import shutil
 import time
-import tomllib
 
 try:
     import fcntl
@@ -52,7 +51,7 @@ except ImportError:  # not POSIX: no lock against two studies on one folder
 import numpy as np
 
 from ..analysis import fit_velocity_law, linear_fit
-from ..io.config import SCHEMA, ConfigError, dump_toml, load_config, resolve_config
+from ..io.config import SCHEMA, ConfigError, dump_toml, load_config, read_toml, resolve_config
 from . import rundir
 
 __all__ = ["StudyError", "Point", "Study", "load_study", "run_study", "run_point", "collect_study",
@@ -149,6 +148,7 @@ def _canonical(key: str, where: str) -> str:
 
 
 def _flatten(table: dict, prefix: str = "") -> dict:
+    """Nested tables as dotted names: {"a": {"b": 1}} → {"a.b": 1}."""
     out = {}
     for k, v in table.items():
         if isinstance(v, dict):
@@ -205,13 +205,7 @@ def point_name(series: str, overrides) -> str:
 def load_study(path) -> Study:
     """Read and validate a study file (StudyError naming the key on a problem)."""
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
-    except FileNotFoundError:
-        raise StudyError(f"{path}: no such study file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: not valid TOML ({exc})") from None
+    doc = read_toml(path, "study file", StudyError)
     extra = [k for k in doc if k != "study"]
     if extra:
         raise StudyError(f"{path}: unknown section [{extra[0]}]; a study file holds only [study] and its sub-tables")
@@ -223,13 +217,7 @@ def load_study(path) -> Study:
         raise StudyError(f"{path}: study.base must name the base run configuration (a TOML file, relative to "
                          f"the study file), got {base!r}")
     base_path = base if os.path.isabs(base) else os.path.join(os.path.dirname(os.path.abspath(path)), base)
-    try:
-        with open(base_path, "rb") as fh:
-            base_raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise StudyError(f"{path}: study.base {base!r}: no such file ({base_path})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: study.base {base!r} is not valid TOML ({exc})") from None
+    base_raw = read_toml(base_path, f"base run configuration (study.base of {path})", StudyError)
     resolve_config(base_raw, source=base_path)          # the base itself must be valid (all axes aside)
 
     overrides_table = table.get("base_overrides", {})
@@ -505,15 +493,9 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
 
 
 # ----------------------------------------------------------------------------- collecting
-def _flatten_results(results: dict, prefix: str = "") -> dict:
+def _flatten_results(results: dict) -> dict:
     """Every scalar of results.json, nested tables as dotted names; arrays (lists) skipped."""
-    out = {}
-    for k, v in results.items():
-        if isinstance(v, dict):
-            out.update(_flatten_results(v, f"{prefix}{k}."))
-        elif v is None or _scalar(v):
-            out[f"{prefix}{k}"] = v
-    return out
+    return {k: v for k, v in _flatten(results).items() if v is None or _scalar(v)}
 
 
 def study_table(study: Study, out_dir: str) -> list[dict]:

@@ -13,7 +13,7 @@ import tomllib
 
 from ..model.material import Material
 
-__all__ = ["ConfigError", "SCHEMA", "load_config", "resolve_config", "dump_toml"]
+__all__ = ["ConfigError", "SCHEMA", "load_config", "read_toml", "resolve_config", "dump_toml"]
 
 
 class ConfigError(ValueError):
@@ -165,16 +165,21 @@ def resolve_config(raw: dict, source: str = "config") -> dict:
     return out
 
 
+def read_toml(path: str, what: str = "configuration file", error=ConfigError) -> dict:
+    """Parse a TOML file; a missing or malformed file raises ``error`` naming it."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML ({exc})") from None
+
+
 def load_config(path) -> dict:
     """Read and resolve a run configuration TOML file."""
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such configuration file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    raw = read_toml(path)
     config = resolve_config(raw, source=path)
     if config["aggregate"]["file"] is not None and not os.path.isabs(config["aggregate"]["file"]):
         config["aggregate"]["file"] = os.path.join(os.path.dirname(os.path.abspath(path)),
