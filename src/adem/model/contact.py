@@ -204,12 +204,15 @@ def pair_interaction(dx, dy, dz, ri, rj,
         cz = nx * fty - ny * ftx
         trx, try_, trz = regularised_friction(wrx, wry, wrz, eta_r, rolling_limit(f_adh, p[4]))
         tw = twisting_torque(ww, eta_w, twisting_limit(a, shear))
-        tix = li * cx + trx + tw * nx
-        tiy = li * cy + try_ + tw * ny
-        tiz = li * cz + trz + tw * nz
-        tjx = lj * cx - trx - tw * nx
-        tjy = lj * cy - try_ - tw * ny
-        tjz = lj * cz - trz - tw * nz
+        rwx = trx + tw * nx  # rolling + twisting torque on i (−it on j)
+        rwy = try_ + tw * ny
+        rwz = trz + tw * nz
+        tix = li * cx + rwx
+        tiy = li * cy + rwy
+        tiz = li * cz + rwz
+        tjx = lj * cx - rwx
+        tjy = lj * cy - rwy
+        tjz = lj * cz - rwz
         e_el = elastic_energy(delta, a, modulus)
         e_ad = -f_adh * delta
 
