@@ -186,3 +186,34 @@ def test_config_defaults_are_resolved():
     config = resolve_config({"impact": {"velocity": 0.2}, "aggregate": {"length": 30, "width": 10, "filling": 0.2}})
     assert config["material"]["radius"] == adem.Material.silica().radius
     assert config["run"]["dt"] == 5e-11 and config["analysis"]["slice_thickness"] == 5.3
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "adem.cli", *args], capture_output=True, text=True)
+
+
+def test_export_writes_frames_that_ovito_and_paraview_read(finished_run, tmp_path):
+    run_dir, _ = finished_run
+    n_frames = len(rundir.frame_paths(os.path.join(run_dir, "frames")))
+    dump = str(tmp_path / "frames.dump")
+    out = _cli("export", run_dir, "--format", "lammps-dump", "--output", dump)
+    assert out.returncode == 0, out.stderr
+    text = open(dump).read()
+    assert text.count("ITEM: TIMESTEP") == n_frames and "ITEM: ATOMS id type radius x y z" in text
+    vtk_dir = str(tmp_path / "vtk")
+    assert _cli("export", run_dir, "--format", "vtk", "--output", vtk_dir).returncode == 0
+    assert len(os.listdir(vtk_dir)) == n_frames
+
+
+def test_build_and_export_on_the_command_line_round_trip(tmp_path):
+    body = str(tmp_path / "body.h5")
+    out = _cli("build", "--length", "30", "--width", "10", "--filling", "0.25", "--seed", "4", "--output", body)
+    assert out.returncode == 0, out.stderr
+    again = _cli("build", "--length", "30", "--width", "10", "--filling", "0.25", "--seed", "4", "--output", body)
+    assert again.returncode != 0 and "--force" in again.stderr + again.stdout  # never overwritten silently
+    data = str(tmp_path / "body.data")
+    assert _cli("export", body, "--format", "lammps-data", "--output", data).returncode == 0
+    built = adem.build.load_body(body)
+    read = adem.io.read_lammps_data(data)
+    assert np.array_equal(read.positions, built.state.positions)
+    assert built.filling == pytest.approx(0.25, abs=0.5 * (4 / 3 * np.pi) / (30 * 10 * 10))

@@ -265,6 +265,7 @@ class Simulation:
                 self._g.pull(self.state, self.forces, self.torques)
                 done += chunk
                 if bar is not None:
+                    bar.set_postfix_str(f"t = {self.time:.4e} s", refresh=False)
                     bar.update(chunk)
                 for o in self._observers:
                     if self.step % o.every == 0:
@@ -462,5 +463,4 @@ class _Grains:
 def _progress_bar(total: int, dt: float):
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="step", unit_scale=True, dynamic_ncols=True,
-                postfix=None, desc=f"dt={dt:.3g}s")
+    return tqdm(total=total, unit="step", unit_scale=True, dynamic_ncols=True, desc=f"dt = {dt:.3g} s")
