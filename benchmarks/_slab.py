@@ -1,4 +1,5 @@
-"""Fallback configurations for the benchmarks (used only while ``adem.build`` is missing).
+"""Fallback configurations for the benchmarks (used when ``adem.build`` can't be imported,
+or with ``--builder fallback``).
 
 ``random_attachment_slab``: a porous body grown grain by grain.  Each new grain is put
 at centre distance 2R − δ_eq from a randomly chosen grain of the body (random direction),
@@ -6,14 +7,15 @@ so every grain has at least one bond at the equilibrium overlap δ_eq; a candida
 rejected if it overlaps any other grain by more than δ_eq, if it sticks out of the box
 (periodic in x and y, 0 ≤ z ± R ≤ L_z), or if the coarse cell (≈ 10 R) it falls in is
 already filled beyond ``cap`` × the target filling factor.  The cap makes the body fill
-the box evenly (without it random attachment grows a compact blob, φ ≈ 0.3–0.4, that
-does not span the box length).  Grains that fail ``tries`` times in a row stop being
+the box evenly (without it, attachment to random grains grows a denser blob around the
+seed instead of a slab that spans the box).  Grains that fail ``tries`` times in a row stop being
 chosen as parents (as in Bridson's Poisson-disc sampling), so the growth ends.
 
 ``square_wall``: a square monolayer of immobile grains with their tops at z = 0
 (spacing ≥ 2R, so wall grains do not touch).
 
-Both are compiled with Numba: 30 000 grains take well under a second, 10⁶ a few seconds.
+The growth is compiled with Numba: 30 000 grains take ≈ 0.2 s once compiled (≈ 3 s with the
+first compilation), 10⁶ grains ≈ 17 s.
 """
 from __future__ import annotations
 

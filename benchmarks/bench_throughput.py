@@ -258,16 +258,49 @@ def array_bytes(sim) -> int:
     return total
 
 
-def time_ours(state, material, threads, steps, warmup) -> dict:
+def _cpu_busy(interval=0.5) -> float:
+    """Fraction of all CPUs busy (any process) over ``interval`` seconds, from /proc/stat."""
+    def read():
+        with open("/proc/stat") as f:
+            v = [float(x) for x in f.readline().split()[1:]]
+        return sum(v), v[3] + v[4]          # total, idle + iowait
+    t0, i0 = read()
+    time.sleep(interval)
+    t1, i1 = read()
+    return 1.0 - (i1 - i0) / max(t1 - t0, 1e-9)
+
+
+def wait_quiet(max_wait: float, threshold: float = 0.15) -> float:
+    """Wait (up to ``max_wait`` s) until other processes leave the CPUs idle; returns the
+    busy fraction last seen (timings taken while it is high are slowed by others)."""
+    t_end = time.monotonic() + max_wait
+    busy = _cpu_busy()
+    warned = False
+    while busy > threshold and time.monotonic() < t_end:
+        if not warned:
+            log(f"  CPUs {100 * busy:.0f} % busy with other work; waiting up to {max_wait:g} s for quiet ...")
+            warned = True
+        time.sleep(2.0)
+        busy = _cpu_busy()
+    if busy > threshold:
+        log(f"  timing anyway with the CPUs {100 * busy:.0f} % busy: this number is slowed by other load")
+    return busy
+
+
+def time_ours(state, material, threads, steps, warmup, max_wait=0.0) -> dict:
     sim = adem.Simulation(state.copy(), material=material, dt=DT, threads=threads)
     obs0 = sim.observables()
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
     sim.run(warmup)
     t_warm = time.perf_counter() - t0
     r0 = sim.rebuilds
+    busy = wait_quiet(max_wait) if max_wait > 0 else None
+    c0 = time.process_time()
     t0 = time.perf_counter()
     sim.run(steps)
     seconds = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     obs = sim.observables()
     n = len(sim.state)
     n_mob = int((~sim.state.immobile).sum())
@@ -281,10 +314,34 @@ def time_ours(state, material, threads, steps, warmup) -> dict:
         "wall_force_z_final_N": float(obs["wall_force"][2]),
         "neighbour_rebuilds_in_timed_run": sim.rebuilds - r0,
         "array_bytes": array_bytes(sim),
+        "kinetic_first": obs0["kinetic"], "kinetic_last": obs["kinetic"],
+        "kinetic_ratio_last_over_first": obs["kinetic"] / obs0["kinetic"] if obs0["kinetic"] else None,
+        "loadavg_1min_before": load, "cpu_busy_before": busy,
+        "cpu_use_percent": 100.0 * cpu / (seconds * threads),
     }
 
 
 _LOOP = re.compile(r"Loop time of\s+(\S+)\s+on\s+(\d+)\s+procs\s+for\s+(\d+)\s+steps\s+with\s+(\d+)\s+atoms")
+
+
+def cohesive_liggghts_input(peers_dir, outdir, material) -> Path:
+    """The shared LIGGGHTS input with its SJKR cohesion set so that it holds the bonds.
+
+    shared/peers/liggghts.in uses cohesionEnergyDensity 1e5 J/m³: at δ_eq its cohesion
+    (k A with A = π/4 (d−2R)(d)(d)(d+2R)/d² ≈ π R δ) is ~1e-10 N against ~2.4e-7 N of Hertz
+    repulsion, so the body springs apart in ~200 steps and the timed run computes almost
+    no contacts.  Here k = f_adh / (π R δ_eq), so that the cohesion balances at δ_eq like
+    our DMT adhesion and the bonds stay in contact: the same work per step as ours.
+    """
+    k = material.pull_off_force / (math.pi * material.radius * material.equilibrium_overlap)
+    text = (peers_dir / "liggghts.in").read_text()
+    new, count = re.subn(r"(cohesionEnergyDensity peratomtypepair 2)( [0-9.eE+-]+){4}",
+                         lambda m: m.group(1) + f" {k:.6g}" * 4, text)
+    if count != 1:
+        raise RuntimeError("liggghts.in: no cohesionEnergyDensity line to adjust")
+    path = Path(outdir) / "liggghts_bonds_held.in"
+    path.write_text("# derived from shared/peers/liggghts.in by bench_throughput.py: cohesion = f_adh at δ_eq\n" + new)
+    return path
 
 
 def find_peers_dir(given):
@@ -313,11 +370,52 @@ def ensure_peer_codes() -> None:
                  "(`apt-get install -y lammps liggghts`) or run with --skip-peers.")
 
 
-def time_peer(name, exe, infile, datafile, steps, ranks, n_atoms, outdir, timeout) -> dict:
+def _warnings(text: str) -> list:
+    """Distinct WARNING messages (LIGGGHTS puts the text on the lines after 'WARNING:')."""
+    lines = text.splitlines()
+    out = []
+    for k, ln in enumerate(lines):
+        if "WARNING" in ln:
+            msg = ln.strip()
+            if msg.rstrip(":").endswith("WARNING") and k + 1 < len(lines):
+                msg += " " + lines[k + 1].strip()
+            if msg not in out:
+                out.append(msg)
+    return out
+
+
+def _thermo_kinetic(text: str) -> dict:
+    """Kinetic energy (KinEng, else Temp, which LAMMPS derives from it) at the first and last
+    thermo line of the run, and their ratio: a body at rest in its frame keeps it ≈ 1."""
+    lines = text.splitlines()
+    for k, ln in enumerate(lines):
+        cols = ln.split()
+        if cols[:1] == ["Step"]:
+            name = "KinEng" if "KinEng" in cols else ("Temp" if "Temp" in cols else None)
+            if name is None:
+                return {}
+            c = cols.index(name)
+            rows = []
+            for row in lines[k + 1:]:
+                w = row.split()
+                try:
+                    rows.append([float(x) for x in w])
+                except ValueError:
+                    break
+            if len(rows) >= 2 and len(rows[0]) > c:
+                first, last = rows[0][c], rows[-1][c]
+                return {"thermo_kinetic_column": name, "kinetic_first": first, "kinetic_last": last,
+                        "kinetic_ratio_last_over_first": last / first if first else None}
+    return {}
+
+
+def time_peer(name, exe, infile, datafile, steps, ranks, n_atoms, outdir, timeout, max_wait=0.0) -> dict:
     cmd = ["mpirun", "--allow-run-as-root", "-np", str(ranks), exe, "-in", str(infile),
            "-var", "data", str(datafile), "-var", "nsteps", str(steps), "-log", "none"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     log(f"{name}: {' '.join(cmd)}")
+    load = os.getloadavg()[0]
+    busy = wait_quiet(max_wait) if max_wait > 0 else None
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=outdir)
@@ -328,10 +426,11 @@ def time_peer(name, exe, infile, datafile, steps, ranks, n_atoms, outdir, timeou
     wall = time.perf_counter() - t0
     (outdir / f"{name.lower()}.log").write_text(text)
     res = {"engine": name, "command": " ".join(cmd), "ranks": ranks, "steps": steps, "returncode": rc,
+           "loadavg_1min_before": load, "cpu_busy_before": busy,
            "process_wall_seconds": wall, "log": str(outdir / f"{name.lower()}.log")}
     head = next((ln.strip() for ln in text.splitlines() if ln.startswith(("LAMMPS (", "LIGGGHTS ("))), None)
     res["version"] = head
-    res["warnings"] = sorted({ln.strip() for ln in text.splitlines() if "WARNING" in ln})
+    res["warnings"] = _warnings(text)
     res["errors"] = sorted({ln.strip() for ln in text.splitlines() if "ERROR" in ln})
     read = re.findall(r"^\s*(\d+) atoms\s*$", text, re.M)
     res["atoms_read"] = int(read[-1]) if read else None
@@ -341,6 +440,9 @@ def time_peer(name, exe, infile, datafile, steps, ranks, n_atoms, outdir, timeou
         log(f"{name} FAILED (rc={rc}); see {res['log']}:\n" + "\n".join(text.splitlines()[-15:]))
         return res
     seconds, procs, nsteps, atoms = float(m.group(1)), int(m.group(2)), int(m.group(3)), int(m.group(4))
+    cpu = re.search(r"([\d.]+)% CPU use with", text)
+    res["cpu_use_percent"] = float(cpu.group(1)) if cpu else None   # LAMMPS only; < 100 % means contention
+    res.update(_thermo_kinetic(text))
     res.update(ok=True, seconds=seconds, procs=procs, loop_steps=nsteps, atoms=atoms,
                atoms_lost=n_atoms - atoms, grain_steps_per_s=atoms * nsteps / seconds)
     if atoms != n_atoms or nsteps != steps:
@@ -348,11 +450,60 @@ def time_peer(name, exe, infile, datafile, steps, ranks, n_atoms, outdir, timeou
     return res
 
 
+def peer_contacts(name, exe, infile, datafile, steps, ranks, outdir, timeout) -> dict:
+    """An extra, untimed run of the peer's own input with a contact count added to its
+    thermo output (``compute contact/atom``, summed and halved: pairs with δ > 0, wall
+    contacts included), so that one sees whether its bonds stay in contact."""
+    src = Path(infile).read_text().splitlines()
+    every = max(1, steps // 10)
+    extra = ["compute adem_cn all contact/atom", "compute adem_nc all reduce sum c_adem_cn",
+             "thermo_style custom step atoms ke c_adem_nc", f"thermo {every}"]
+    k = max(i for i, ln in enumerate(src) if ln.split()[:1] == ["run"])
+    diag = outdir / f"{name.lower()}_contacts.in"
+    diag.write_text("\n".join(src[:k] + extra + src[k:]) + "\n")
+    cmd = ["mpirun", "--allow-run-as-root", "-np", str(ranks), exe, "-in", str(diag),
+           "-var", "data", str(datafile), "-var", "nsteps", str(steps), "-log", "none"]
+    log(f"{name} contact count (untimed): {' '.join(cmd)}")
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                              env=dict(os.environ, OMP_NUM_THREADS="1"), cwd=outdir)
+        text = proc.stdout + proc.stderr
+    except subprocess.TimeoutExpired:
+        return {"ok": False, "error": "timeout"}
+    (outdir / f"{name.lower()}_contacts.log").write_text(text)
+    lines = text.splitlines()
+    series = []
+    for i, ln in enumerate(lines):
+        if ln.split()[:1] == ["Step"]:
+            for row in lines[i + 1:]:
+                w = row.split()
+                try:
+                    series.append((int(float(w[0])), int(float(w[1])), float(w[2]), float(w[3]) / 2.0))
+                except (ValueError, IndexError):
+                    break
+            break
+    if not series:
+        return {"ok": False, "error": "no thermo output; see " + str(outdir / f"{name.lower()}_contacts.log")}
+    return {"ok": True, "input": str(diag), "contacts_first": series[0][3], "contacts_last": series[-1][3],
+            "series_step_atoms_ke_contacts": series}
+
+
 # ----------------------------------------------------------------------------- modes
+def _git_revision() -> str | None:
+    try:
+        head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "src"], capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+        return (head + (" + uncommitted changes in src/" if dirty else "")) or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 def machine_info(threads) -> dict:
     cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?")
     return {"cpu": cpu, "cores": n_cores(), "python": platform.python_version(), "numba": numba.__version__,
-            "numpy": np.__version__, "adem": adem.__version__, "numba_num_threads": numba.config.NUMBA_NUM_THREADS,
+            "numpy": np.__version__, "adem": adem.__version__, "git": _git_revision(), "numba_num_threads": numba.config.NUMBA_NUM_THREADS,
             "NUMBA_THREADING_LAYER": os.environ.get("NUMBA_THREADING_LAYER"), "threads": threads}
 
 
@@ -363,8 +514,8 @@ def reference(args) -> None:
     log(f"building the reference slab {WIDTH:g}R × {WIDTH:g}R × {LENGTH:g}R, φ = {FILLING} (seed {args.seed}) ...")
     state, info = build_slab(seed=args.seed, material=material, builder=args.builder)
     if info["fallback"]:
-        log("NOTE: adem.build.porous_cuboid/grain_wall not available -> FALLBACK configuration from "
-            f"benchmarks/_slab.py ({info.get('fallback_reason')})")
+        why = info.get("fallback_reason") or "--builder fallback"
+        log(f"NOTE: FALLBACK configuration from benchmarks/_slab.py, not adem.build ({why})")
     log(f"{info['n_mobile']} mobile + {info['n_wall']} wall grains in {info['build_seconds']:.1f} s; "
         f"body–wall gap {info['body_wall_gap_R']:.3g} R")
     check = verify_contacts(state, material.equilibrium_overlap)
@@ -377,75 +528,129 @@ def reference(args) -> None:
         sys.exit("[bench] the configuration is not in contact (δ > 0 required)")
 
     write, writer = lammps_writer()
+    sorted_state = sort_spatially(state, 2.0 * material.radius)
     files = {}
     for style in ("sphere", "granular"):
         files[style] = outdir / f"slab_{style}.data"
-        write(state, files[style], style=style)
-    log(f"data files written with {writer}: {files['sphere']}, {files['granular']}")
+        write(sorted_state if args.data_order == "sorted" else state, files[style], style=style)
+    log(f"data files ({args.data_order} grain order) written with {writer}: {files['sphere']}, {files['granular']}")
 
-    results = []
-    log(f"adem: {args.threads} thread(s), warm-up {args.warmup} steps, then {args.steps} timed steps ...")
-    ours = time_ours(state, material, args.threads, args.steps, args.warmup)
-    ours["order"] = "as built"
-    results.append(ours)
-    if args.order in ("both", "sorted"):
-        log("adem on the same grains sorted spatially (cells of 2R, z-y-x order) ...")
-        srt = time_ours(sort_spatially(state, 2.0 * material.radius), material, args.threads, args.steps,
-                        args.warmup)
-        srt["order"] = "sorted spatially (diagnostic)"
-        results.append(srt)
-    if args.order == "sorted":
-        results.pop(0)
-    if ours["contacts_initial"] != check["contacts"]:
-        log(f"NOTE: engine counts {ours['contacts_initial']} contacts at t = 0, k-d tree {check['contacts']}")
-
+    if args.order == "as-built":
+        sorted_state = None
     peers_dir = None
+    peers = []
     if not args.skip_peers:
         ensure_peer_codes()
         peers_dir = find_peers_dir(args.peers_dir)
-        for name, exe, inp, style in (("LIGGGHTS", "liggghts", "liggghts.in", "granular"),
-                                      ("LAMMPS", "lmp", "lammps.in", "sphere")):
-            results.append(time_peer(name, exe, peers_dir / inp, files[style].resolve(), args.steps, args.ranks,
-                                     len(state), outdir.resolve(), args.peer_timeout))
+        peers = [("LIGGGHTS", "liggghts", peers_dir / "liggghts.in", files["granular"].resolve()),
+                 ("LIGGGHTS-bonds-held", "liggghts", cohesive_liggghts_input(peers_dir, outdir, material).resolve(),
+                  files["granular"].resolve()),
+                 ("LAMMPS", "lmp", peers_dir / "lammps.in", files["sphere"].resolve())]
+    load = os.getloadavg()[0]
+    if load > 0.5:
+        log(f"WARNING: 1-min load average is {load:.2f} before timing: other processes share the cores and "
+            "will slow every engine (MPI ranks most); compare with --repeat and on a quiet machine")
 
-    ratios = {}
-    for r in results:
-        if r["engine"] != "adem":
-            continue
-        for p in results:
-            if p["engine"] != "adem" and p.get("ok"):
-                ratios[f"adem ({r['order']}) / {p['engine']}"] = r["grain_steps_per_s"] / p["grain_steps_per_s"]
+    runs: dict[str, list] = {}
+    for rep in range(args.repeat):
+        tag = f" (repeat {rep + 1}/{args.repeat})" if args.repeat > 1 else ""
+        if args.order in ("both", "as-built"):
+            log(f"adem, grains as built: {args.threads} thread(s), warm-up {args.warmup} steps, "
+                f"{args.steps} timed steps{tag}")
+            r = time_ours(state, material, args.threads, args.steps, args.warmup, args.wait_quiet)
+            r["order"] = "as built"
+            runs.setdefault("adem (as built)", []).append(r)
+            log(f"  {r['grain_steps_per_s']:.3e} grain-steps/s, CPU use {r['cpu_use_percent']:.0f} %")
+        if sorted_state is not None:
+            log(f"adem, same grains sorted spatially (cells of 2R, z-y-x order){tag}")
+            r = time_ours(sorted_state, material, args.threads, args.steps, args.warmup, args.wait_quiet)
+            r["order"] = "sorted spatially"
+            runs.setdefault("adem (grains sorted)", []).append(r)
+            log(f"  {r['grain_steps_per_s']:.3e} grain-steps/s, CPU use {r['cpu_use_percent']:.0f} %")
+        for name, exe, inp, data in peers:
+            r = time_peer(name, exe, inp, data, args.steps, args.ranks, len(state), outdir.resolve(),
+                          args.peer_timeout, args.wait_quiet)
+            runs.setdefault(name, []).append(r)
+            if r.get("ok"):
+                log(f"  {r['grain_steps_per_s']:.3e} grain-steps/s"
+                    + (f", CPU use {r['cpu_use_percent']:g} %" if r.get("cpu_use_percent") is not None else ""))
+
+    contact_runs = {}
+    if peers and not args.no_peer_contacts:
+        for name, exe, inp, data in peers:
+            contact_runs[name] = peer_contacts(name, exe, inp, data, args.steps, args.ranks, outdir.resolve(),
+                                               args.peer_timeout)
+
+    # the best of the repeats (least disturbed by other load) is the number reported
+    best = {}
+    for label, rs in runs.items():
+        ok = [r for r in rs if r.get("grain_steps_per_s")]
+        best[label] = max(ok, key=lambda r: r["grain_steps_per_s"]) if ok else rs[-1]
+    ours_labels = [k for k in best if k.startswith("adem")]
+    peer_labels = [k for k in best if not k.startswith("adem")]
+    ratios = {f"{o} / {p}": best[o]["grain_steps_per_s"] / best[p]["grain_steps_per_s"]
+              for o in ours_labels for p in peer_labels if best[p].get("ok")}
+    first = best[ours_labels[0]]
+    if first["contacts_initial"] != check["contacts"]:
+        log(f"NOTE: engine counts {first['contacts_initial']} contacts at t = 0, k-d tree {check['contacts']}")
 
     print()
     print(f"Throughput, {args.steps} steps, {len(state)} atoms ({info['n_mobile']} mobile + {info['n_wall']} wall; "
-          "wall grains counted for every engine), dt = 50 ps")
-    print(f"{'engine':<44}{'procs':>6}{'seconds':>10}{'grain-steps/s':>16}")
-    for r in results:
-        label = (f"adem ({r['order']})" if r["engine"] == "adem" else
-                 f"{r['engine']} ({(r.get('version') or '').strip()})")
+          f"wall grains counted for every engine), dt = 50 ps, best of {args.repeat}")
+    print(f"{'engine':<24}{'procs':>6}{'seconds':>10}{'grain-steps/s':>16}{'CPU use':>9}{'others':>8}"
+          f"  {'KE end/start':>12}  all repeats")
+    for label, r in best.items():
         procs = r.get("threads") or r.get("ranks")
-        if r["engine"] != "adem" and not r.get("ok"):
-            print(f"{label:<44}{procs:>6}{'FAILED':>10}")
+        if not r.get("grain_steps_per_s"):
+            print(f"{label:<24}{procs:>6}{'FAILED':>10}")
             continue
-        print(f"{label:<44}{procs:>6}{r['seconds']:>10.3f}{r['grain_steps_per_s']:>16.3e}")
+        every = " ".join(f"{x['grain_steps_per_s']:.2e}" for x in runs[label] if x.get("grain_steps_per_s"))
+        ke = r.get("kinetic_ratio_last_over_first")
+        cpu = r.get("cpu_use_percent")
+        busy = r.get("cpu_busy_before")
+        print(f"{label:<24}{procs:>6}{r['seconds']:>10.3f}{r['grain_steps_per_s']:>16.3e}"
+              f"{'n/a' if cpu is None else f'{cpu:.0f} %':>9}{'n/a' if busy is None else f'{100 * busy:.0f} %':>8}"
+              f"  {'n/a' if ke is None else f'{ke:.4f}':>12}  {every}")
+    print("  CPU use: process CPU time / (wall × procs) of the timed loop (LAMMPS's own figure; none from "
+          "LIGGGHTS); others: CPUs busy with other processes just before the timing")
+    contended = [label for label, r in best.items()
+                 if (r.get("cpu_use_percent") or 100.0) < 90.0 or (r.get("cpu_busy_before") or 0.0) > 0.15]
+    if contended:
+        print(f"  WARNING: other processes shared the CPUs during the best run of {', '.join(contended)}: "
+              "those numbers are too low; rerun on a quiet machine or with more --repeat")
     for k, v in ratios.items():
         print(f"  ratio {k}: {v:.3f}")
-    print(f"  adem: {ours['contacts_initial']} contacts at t=0 (mean coordination {ours['mean_coordination_initial']:.3f}), "
-          f"{ours['contacts_final']} at the end, {ours['neighbour_rebuilds_in_timed_run']} neighbour rebuild(s) "
-          f"in the timed run, threading layer {ours['threading_layer']}")
-    for r in results:
-        if r["engine"] != "adem" and r.get("ok"):
+    print(f"  adem: {first['contacts_initial']} contacts at t=0 (mean coordination "
+          f"{first['mean_coordination_initial']:.3f}), {first['contacts_final']} at the end, "
+          f"{first['neighbour_rebuilds_in_timed_run']} neighbour rebuild(s) in the timed run, "
+          f"threading layer {first['threading_layer']}")
+    for label in peer_labels:
+        r = best[label]
+        print(f"  {label}: {r.get('version')}")
+        if r.get("ok"):
             lost = f", {r['atoms_lost']} ATOMS LOST" if r["atoms_lost"] else ""
-            print(f"  {r['engine']}: {r['atoms']} atoms at the end{lost}; {len(r['warnings'])} distinct warning(s)")
-            for w in r["warnings"]:
-                print(f"      {w}")
+            cpu = f", LAMMPS reports {r['cpu_use_percent']:g} % CPU use" if r.get("cpu_use_percent") is not None else ""
+            print(f"      {r['atoms']} atoms at the end{lost}{cpu}")
+        c = contact_runs.get(label)
+        if c and c.get("ok"):
+            kept = c["contacts_last"] / c["contacts_first"] if c["contacts_first"] else float("nan")
+            flag = "" if kept > 0.9 else "  <-- its bonds come apart: it is timing grains that no longer touch"
+            print(f"      contacts (untimed run with compute contact/atom): {c['contacts_first']:.0f} at step 0, "
+                  f"{c['contacts_last']:.0f} at step {c['series_step_atoms_ke_contacts'][-1][0]}{flag}")
+        elif c:
+            print(f"      contact count failed: {c.get('error')}")
+        for w in r.get("warnings", []):
+            print(f"      {w}")
+        for e in r.get("errors", []):
+            print(f"      {e}")
     if info["fallback"]:
-        print("  configuration: FALLBACK slab from benchmarks/_slab.py (adem.build not available)")
+        print("  configuration: FALLBACK slab from benchmarks/_slab.py, not adem.build")
     out = {"mode": "reference", "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": machine_info(args.threads),
            "configuration": info, "contact_check": check, "data_writer": writer,
-           "data_files": {k: str(v) for k, v in files.items()}, "peers_dir": str(peers_dir) if peers_dir else None,
-           "atoms_counted": "all atoms (mobile + wall) for every engine", "results": results, "ratios": ratios,
-           "command": " ".join([sys.executable] + sys.argv)}
+           "data_files": {k: str(v) for k, v in files.items()}, "data_file_grain_order": args.data_order, "peers_dir": str(peers_dir) if peers_dir else None,
+           "steps": args.steps, "repeat": args.repeat,
+           "atoms_counted": "all atoms (mobile + wall) for every engine",
+           "best": best, "ratios": ratios, "peer_contacts": contact_runs, "runs": runs, "command": " ".join([sys.executable] + sys.argv)}
     path = outdir / "throughput.json"
     path.write_text(json.dumps(out, indent=2, default=str))
     log(f"wrote {path}")
@@ -468,38 +673,48 @@ def _reset_peak_rss() -> bool:
 
 
 def scaling_child(args) -> None:
-    """One size of the scaling study; prints one JSON line."""
+    """One size and one grain order of the scaling study, in a fresh process (so that its
+    peak RSS is its own); prints one JSON line."""
     material = adem.Material.silica()
     # load the compiled kernels on a small system first, so that the RSS baseline holds them
     small, _ = build_slab(width=20, length=20, filling=FILLING, seed=args.seed, material=material,
                           builder=args.builder)
     adem.Simulation(small, material=material, dt=DT, threads=args.threads).run(20)
+    del small
     t0 = time.perf_counter()
     state, info = build_slab(width=args.scaling_child, seed=args.seed, material=material, builder=args.builder)
     build_s = time.perf_counter() - t0
+    if args.order == "sorted":
+        state = sort_spatially(state, 2.0 * material.radius)
     n = len(state)
     steps = max(args.min_scaling_steps, min(args.steps, int(args.scaling_budget / n)))
+    gc.collect()
+    rss0 = _status_kb("VmRSS")
+    reset_ok = _reset_peak_rss()
+    sim = adem.Simulation(state, material=material, dt=DT, threads=args.threads)
+    contacts = sim.observables()["contacts"]
+    sim.run(20)
+    r0 = sim.rebuilds
+    runs = []
+    for _ in range(args.repeat):
+        busy = wait_quiet(args.wait_quiet) if args.wait_quiet > 0 else None
+        c0, t0 = time.process_time(), time.perf_counter()
+        sim.run(steps)
+        seconds = time.perf_counter() - t0
+        runs.append({"seconds": seconds, "cpu_use_percent": 100.0 * (time.process_time() - c0) / (seconds * args.threads),
+                     "cpu_busy_before": busy})
+    peak = _status_kb("VmHWM")
+    rss1 = _status_kb("VmRSS")
+    best = min(runs, key=lambda r: r["seconds"])
     out = {"width_R": args.scaling_child, "atoms": n, "n_mobile": info["n_mobile"], "n_wall": info["n_wall"],
            "build_seconds": build_s, "builder": info["builder"], "fallback": info["fallback"], "steps": steps,
-           "threads": args.threads}
-    variants = [("as built", state)]
-    if args.order in ("both", "sorted"):
-        variants.append(("sorted", sort_spatially(state, 2.0 * material.radius)))
-    if args.order == "sorted":
-        variants.pop(0)
-    del state
-    for label, st in variants:
-        gc.collect()
-        rss0 = _status_kb("VmRSS")
-        reset_ok = _reset_peak_rss()
-        r = time_ours(st, material, args.threads, steps, warmup=20)
-        peak = _status_kb("VmHWM")
-        out[label] = {"seconds": r["seconds"], "grain_steps_per_s": r["grain_steps_per_s"],
-                      "ns_per_grain_step": 1e9 * r["seconds"] / (n * steps),
-                      "contacts_initial": r["contacts_initial"], "rebuilds": r["neighbour_rebuilds_in_timed_run"],
-                      "array_bytes_per_grain": r["array_bytes"] / n,
-                      "peak_rss_delta_bytes_per_grain": (peak - rss0) * 1024.0 / n if reset_ok else None}
-        gc.collect()
+           "threads": args.threads, "order": "sorted" if args.order == "sorted" else "as built",
+           "seconds": best["seconds"], "grain_steps_per_s": n * steps / best["seconds"],
+           "ns_per_grain_step": 1e9 * best["seconds"] / (n * steps), "cpu_use_percent": best["cpu_use_percent"],
+           "cpu_busy_before": best["cpu_busy_before"], "runs": runs, "contacts_initial": contacts,
+           "rebuilds": sim.rebuilds - r0, "array_bytes_per_grain": array_bytes(sim) / n,
+           "peak_rss_delta_bytes_per_grain": (peak - rss0) * 1024.0 / n if reset_ok else None,
+           "rss_delta_after_run_bytes_per_grain": (rss1 - rss0) * 1024.0 / n}
     print("SCALING_RESULT " + json.dumps(out), flush=True)
 
 
@@ -507,42 +722,44 @@ def scaling(args) -> None:
     outdir = Path(args.out)
     outdir.mkdir(parents=True, exist_ok=True)
     widths = [float(w) for w in args.widths.split(",")]
+    orders = {"both": ["as-built", "sorted"], "as-built": ["as-built"], "sorted": ["sorted"]}[args.order]
     rows = []
     for w in widths:
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--scaling-child", str(w), "--threads",
-               str(args.threads), "--steps", str(args.steps), "--seed", str(args.seed), "--order", args.order,
-               "--builder", args.builder, "--scaling-budget", str(args.scaling_budget),
-               "--min-scaling-steps", str(args.min_scaling_steps)]
-        log(f"width {w:g} R: {' '.join(cmd[1:])}")
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("SCALING_RESULT ")), None)
-        if line is None:
-            log(f"width {w:g} R FAILED (rc {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
-            continue
-        row = json.loads(line.split(" ", 1)[1])
-        rows.append(row)
-        for label in ("as built", "sorted"):
-            if label in row:
-                r = row[label]
-                mem = r["peak_rss_delta_bytes_per_grain"]
-                log(f"  N = {row['atoms']:>8d} ({label:>8}): {r['ns_per_grain_step']:7.1f} ns/grain-step, "
-                    f"{r['grain_steps_per_s']:.3e} grain-steps/s, {row['steps']} steps, "
-                    f"arrays {r['array_bytes_per_grain']:.0f} B/grain, peak RSS Δ "
-                    f"{'n/a' if mem is None else f'{mem:.0f}'} B/grain (build {row['build_seconds']:.1f} s)")
+        for order in orders:
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--scaling-child", str(w), "--threads",
+                   str(args.threads), "--steps", str(args.steps), "--seed", str(args.seed), "--order", order,
+                   "--builder", args.builder, "--scaling-budget", str(args.scaling_budget), "--repeat",
+                   str(args.repeat), "--min-scaling-steps", str(args.min_scaling_steps),
+                   "--wait-quiet", str(args.wait_quiet)]
+            log(f"width {w:g} R, {order}: {' '.join(cmd[1:])}")
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("SCALING_RESULT ")), None)
+            if line is None:
+                log(f"width {w:g} R FAILED (rc {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+                continue
+            r = json.loads(line.split(" ", 1)[1])
+            rows.append(r)
+            mem = r["peak_rss_delta_bytes_per_grain"]
+            log(f"  N = {r['atoms']:>8d} ({r['order']:>8}): {r['ns_per_grain_step']:7.1f} ns/grain-step, "
+                f"{r['grain_steps_per_s']:.3e} grain-steps/s, {r['steps']} steps, CPU use "
+                f"{r['cpu_use_percent']:.0f} %, arrays {r['array_bytes_per_grain']:.0f} B/grain, peak RSS Δ "
+                f"{'n/a' if mem is None else f'{mem:.0f}'} B/grain (build {r['build_seconds']:.1f} s)")
     print()
-    print(f"Scaling (adem only, {args.threads} thread(s); atoms = mobile + wall; memory per atom)")
+    print(f"Scaling (adem only, {args.threads} thread(s), best of {args.repeat}; atoms = mobile + wall; memory per atom)")
     print(f"{'width':>7}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}{'grain-steps/s':>15}"
-          f"{'arrays B/grain':>16}{'peak RSS Δ B/grain':>20}")
-    for row in rows:
-        for label in ("as built", "sorted"):
-            if label in row:
-                r = row[label]
-                mem = r["peak_rss_delta_bytes_per_grain"]
-                print(f"{row['width_R']:>6g}R{row['atoms']:>10d}{row['steps']:>7d} | {label:>9}"
-                      f"{r['ns_per_grain_step']:>15.1f}{r['grain_steps_per_s']:>15.3e}"
-                      f"{r['array_bytes_per_grain']:>16.0f}{'n/a' if mem is None else f'{mem:.0f}':>20}")
-    if any(row["fallback"] for row in rows):
-        print("  configurations: FALLBACK slabs from benchmarks/_slab.py (adem.build not available)")
+          f"{'CPU use':>9}{'arrays B/grain':>16}{'RSS Δ B/grain':>15}{'peak RSS Δ B/grain':>20}")
+    for r in rows:
+        mem = r["peak_rss_delta_bytes_per_grain"]
+        print(f"{r['width_R']:>6g}R{r['atoms']:>10d}{r['steps']:>7d} | {r['order']:>9}"
+              f"{r['ns_per_grain_step']:>15.1f}{r['grain_steps_per_s']:>15.3e}{r['cpu_use_percent']:>8.0f}%"
+              f"{r['array_bytes_per_grain']:>16.0f}{r['rss_delta_after_run_bytes_per_grain']:>15.0f}"
+              f"{'n/a' if mem is None else f'{mem:.0f}':>20}")
+    print("  arrays: NumPy arrays held by the Simulation; RSS Δ: resident memory after the run minus before "
+          "the Simulation was made; peak RSS Δ: the same for the peak (neighbour-list rebuild temporaries)")
+    if any(r["cpu_use_percent"] < 90.0 for r in rows):
+        print("  WARNING: rows with CPU use < 90 % were slowed by other processes")
+    if any(r["fallback"] for r in rows):
+        print("  configurations: FALLBACK slabs from benchmarks/_slab.py, not adem.build")
     out = {"mode": "scaling", "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": machine_info(args.threads),
            "length_R": LENGTH, "filling": FILLING, "rows": rows, "command": " ".join([sys.executable] + sys.argv)}
     path = outdir / "scaling.json"
@@ -566,12 +783,22 @@ def main(argv=None) -> None:
     ap.add_argument("--min-scaling-steps", type=int, default=50)
     ap.add_argument("--order", choices=("as-built", "sorted", "both"), default="both",
                     help="adem grain order: as the builder made it, spatially sorted, or both (default)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="time every engine this many times, interleaved, and report the best (default 3)")
+    ap.add_argument("--wait-quiet", type=float, default=60.0,
+                    help="before each timing wait up to this many seconds for other processes to leave the "
+                         "CPUs idle (0: don't check; default %(default)g)")
+    ap.add_argument("--data-order", choices=("sorted", "as-built"), default="sorted",
+                    help="grain order in the peers' data files (default: sorted by 2R cells, as LAMMPS would "
+                         "sort them; the builder's growth order slows LIGGGHTS and LAMMPS down)")
     ap.add_argument("--warmup", type=int, default=100, help="adem warm-up steps before timing (default 100)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--builder", choices=("auto", "adem", "fallback"), default="auto",
                     help="configuration builder: adem.build if importable (auto), insist on it, or the fallback")
     ap.add_argument("--peers-dir", default=None, help="folder with lammps.in, liggghts.in (default: shared/peers)")
     ap.add_argument("--peer-timeout", type=float, default=3600.0)
+    ap.add_argument("--no-peer-contacts", action="store_true",
+                    help="skip the untimed peer runs that count their contacts over the run")
     ap.add_argument("--out", default=str(HERE / "out"), help="output folder (default benchmarks/out)")
     ap.add_argument("--scaling-child", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
