@@ -133,3 +133,21 @@ def bonded_pair(direction=N_HAT, radii=(R, R), material=SILICA, overlap_=None, b
     x = np.array([c - d / 2 * n, c + d / 2 * n])
     return adem.State(x, [ri, rj], box, velocities=velocities, angular_velocities=angular_velocities,
                       densities=material.density)
+
+
+# A tiny wall-impact run configuration (≈ 140 grains) for the experiment and study tests.
+TINY_RUN_TOML = """
+[aggregate]
+length = 30
+width = 10
+filling = 0.2
+seed = 3
+[impact]
+velocity = 0.3
+[run]
+max_time = {max_time}
+stop_when_settled = false
+frame_every = {frame_every}
+checkpoint_every = {checkpoint_every}
+observe_every = 1000
+"""

@@ -12,22 +12,9 @@ import pytest
 import adem
 from adem.experiments import impact, rundir
 from adem.io.config import ConfigError, resolve_config
+from helpers import TINY_RUN_TOML
 
-TINY = """
-[aggregate]
-length = 30
-width = 10
-filling = 0.2
-seed = 3
-[impact]
-velocity = 0.3
-[run]
-max_time = {max_time}
-stop_when_settled = false
-frame_every = {frame_every}
-checkpoint_every = {checkpoint_every}
-observe_every = 1000
-"""
+TINY = TINY_RUN_TOML
 
 
 def _config(tmp_path, max_time=4e-6, frame_every=20000, checkpoint_every=40000, name="tiny.toml"):

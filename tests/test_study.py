@@ -15,22 +15,9 @@ pytest.importorskip("dask.distributed")
 pq = pytest.importorskip("pyarrow.parquet")
 
 from adem.experiments import rundir, study  # noqa: E402
+from helpers import TINY_RUN_TOML  # noqa: E402
 
-TINY = """
-[aggregate]
-length = 30
-width = 10
-filling = 0.2
-seed = 3
-[impact]
-velocity = 0.3
-[run]
-max_time = 2e-6
-stop_when_settled = false
-frame_every = 10000
-checkpoint_every = 20000
-observe_every = 1000
-"""
+TINY = TINY_RUN_TOML.format(max_time=2e-6, frame_every=10000, checkpoint_every=20000)
 
 STUDY = """
 [study]
