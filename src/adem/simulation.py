@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import time as _time
 
 import numba
 import numpy as np
@@ -19,7 +18,7 @@ from . import __version__
 from .engine import cpu, neighbors
 from .model import contact
 from .model.material import Material, equilibrium_overlap
-from .state import Box, State
+from .state import State
 
 __all__ = ["Simulation", "SimulationUnstable"]
 

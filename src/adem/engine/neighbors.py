@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -185,8 +184,3 @@ def check_box(lx: float, ly: float, radius_max: float, skin: float) -> None:
         if length <= 2.0 * cut:
             raise ValueError(f"box.{name} = {length:.6g} m is too small for periodic neighbours: it must exceed "
                              f"2 (2 R_max + skin) = {2 * cut:.6g} m")
-
-
-def num_chunks() -> int:
-    """Work chunks per parallel loop: one per Numba thread."""
-    return numba.get_num_threads()
