@@ -295,3 +295,18 @@ def test_kinetic_plateau_flags_an_energy_that_stops_decaying():
     # a plateau far below the floor is rest, not a defect; too short a series tells nothing
     assert kinetic_plateau(t, np.full_like(t, 1e-40), 1e-14).plateau is False
     assert kinetic_plateau(t[:5], stalled[:5], 1e-14) is None
+
+
+def test_arrival_speed_of_a_front_moving_slice_by_slice_is_its_speed():
+    from adem.analysis import arrival_speed, front_arrivals
+
+    speed, slice_ = 3.0, 4e-6
+    t = np.linspace(0.0, 2e-5, 401)
+    fronts = np.floor(speed * t / slice_) * slice_ + 0.5 * slice_  # a staircase, one slice at a time
+    fronts[:3] = np.nan                                             # no wave yet
+    fronts[-5:] -= slice_                                           # a fall-back does not count again
+    z, ta = front_arrivals(t, fronts)
+    assert np.all(np.diff(z) > 0) and np.all(np.diff(ta) > 0)
+    mid, v = arrival_speed(t, fronts)
+    assert mid.size == z.size - 1
+    assert np.allclose(v[1:], speed, rtol=0.05)  # resolved to the observation interval

@@ -73,10 +73,10 @@ def wave(results: dict):
     a1.plot(t * 1e6, front * UM, ".-")
     a1.set_xlabel("time [µs]")
     a1.set_ylabel("wave front z [µm]")
-    if "speed" in w:
-        a2.plot(front * UM, w["speed"], ".")
+    if len(w.get("arrival_z", [])):
+        a2.plot(np.asarray(w["arrival_z"]) * UM, w["arrival_speed"], "o-", ms=3)
     a2.set_xlabel("wave front z [µm]")
-    a2.set_ylabel("wave speed V [m/s]")
+    a2.set_ylabel("wave speed V [m/s] (between front arrivals)")
     return fig
 
 

@@ -137,10 +137,11 @@ def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple
         drawn = 0
         for row in (members[0], members[-1]):
             wave = rundir.read_json(os.path.join(out_dir, "runs", row["name"], "results.json")).get("wave", {})
-            front, speed = np.asarray(wave.get("front", []), float), np.asarray(wave.get("speed", []), float)
+            front = np.asarray(wave.get("arrival_z", []), float)
+            speed = np.asarray(wave.get("arrival_speed", []), float)
             if front.size and front.size == speed.size:
                 color = f"C{drawn}"
-                ax.plot(front * UM, speed, "o", ms=3, color=color, alpha=0.7,
+                ax.plot(front * UM, speed, "o-", ms=3, color=color, alpha=0.7,
                         label=f"v = {row['velocity']} m/s ({row['name']})")
                 drawn += 1
         if drawn:

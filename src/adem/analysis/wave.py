@@ -75,3 +75,31 @@ def wave_speed(times, fronts) -> tuple[np.ndarray, np.ndarray]:
     speeds = np.full(z.shape, np.nan)
     speeds[known] = np.gradient(z[known], t[known])
     return z, speeds
+
+
+def front_arrivals(times, fronts) -> tuple[np.ndarray, np.ndarray]:
+    """When the front first reaches each new position: (positions [m], times [s]).
+
+    The front advances by whole slices, so its position against time is a staircase; the
+    arrival time at each new furthest position is what carries the wave speed.  NaN
+    fronts (no wave yet) are skipped; a front that falls back does not count again.
+    """
+    t, z = np.asarray(times, dtype=np.float64), np.asarray(fronts, dtype=np.float64)
+    if t.shape != z.shape or t.ndim != 1:
+        raise ValueError(f"times and fronts need the same 1-d shape, got {t.shape} and {z.shape}")
+    keep = np.isfinite(z)
+    t, z = t[keep], z[keep]
+    if z.size == 0:
+        return z, t
+    furthest = np.maximum.accumulate(z)
+    new = np.concatenate(([True], furthest[1:] > furthest[:-1]))
+    return z[new], t[new]
+
+
+def arrival_speed(times, fronts) -> tuple[np.ndarray, np.ndarray]:
+    """Wave speed V(z) [m/s] between successive arrivals of the front, placed at the
+    midpoints [m] of the arrival positions: V = Δz / Δt_arrival."""
+    z, t = front_arrivals(times, fronts)
+    if z.size < 2:
+        return np.empty(0), np.empty(0)
+    return 0.5 * (z[1:] + z[:-1]), np.diff(z) / np.diff(t)

@@ -279,6 +279,8 @@ def measure(initial: State, final: State, series: dict, config: dict) -> dict:
         if np.count_nonzero(finite) >= 3 and np.ptp(times[finite]) > 0:
             line = analysis.linear_fit(times[finite], fronts[finite])
             wave["mean_speed"], wave["mean_speed_error"] = line.slope, line.slope_error
+    z_mid, v_arrival = analysis.arrival_speed(times, fronts)
+    wave["arrival_z"], wave["arrival_speed"] = z_mid, v_arrival
     out["wave"] = wave
     frag = analysis.fragments(final.positions, final.radii, final.box, final.immobile)
     out["fragment_fraction"] = frag.fraction_outside_largest
