@@ -71,7 +71,8 @@ class Simulation:
 
     def __init__(self, state: State, material: Material | None = None, dt: float = 5e-11, *,
                  wall: State | None = None, skin: float | None = None, threads: int | None = None,
-                 lever_arm: str = "radius", friction: str = "explicit", max_initial_overlap: float = 0.01, max_overlap: float = 0.5,
+                 lever_arm: str = "radius", friction: str = "explicit", max_initial_overlap: float = 0.01,
+                 max_overlap: float = 0.5,
                  rebuild_every_step: bool = False, check_time_step: bool = True, _checkpoint: dict | None = None):
         if not isinstance(state, State):
             raise TypeError(f"state must be an adem.State, got {type(state).__name__}")
@@ -101,6 +102,7 @@ class Simulation:
         self.friction = friction
         self.max_overlap = float(max_overlap)
         self.rebuild_every_step = bool(rebuild_every_step)
+        self.check_time_step = bool(check_time_step)
         neighbors.check_box(self.state.box.lx, self.state.box.ly, float(self.state.radii.max()), self.skin)
         if check_time_step:
             self._check_time_step()
@@ -361,6 +363,7 @@ class Simulation:
                          "rebuilds"):
                 h.attrs[name] = getattr(self, name)
             h.attrs["rebuild_every_step"] = self.rebuild_every_step
+            h.attrs["check_time_step"] = self.check_time_step
             h.attrs["adem_version"] = __version__
             h.attrs["complete"] = True
         os.replace(tmp, path)
@@ -384,16 +387,16 @@ class Simulation:
             ck = {k: h[f"sim/{k}"][()] for k in h["sim"]}
             attrs = dict(h.attrs)
         material = Material(**ast.literal_eval(attrs["material"]))
-        sim = cls.__new__(cls)
         ck["n_chunks"] = int(attrs["n_chunks"])
         ck["step"] = int(attrs["step"])
         ck["rebuilds"] = int(attrs["rebuilds"])
-        sim.__init__(state, material, float(attrs["dt"]), skin=float(attrs["skin"]),
-                     threads=threads if threads is not None else min(int(attrs["threads"]),
-                                                                     numba.config.NUMBA_NUM_THREADS),
-                     lever_arm=str(attrs["lever_arm"]), friction=str(attrs["friction"]), max_overlap=float(attrs["max_overlap"]),
-                     rebuild_every_step=bool(attrs["rebuild_every_step"]), _checkpoint=ck)
-        return sim
+        return cls(state, material, float(attrs["dt"]), skin=float(attrs["skin"]),
+                   threads=threads if threads is not None else min(int(attrs["threads"]),
+                                                                   numba.config.NUMBA_NUM_THREADS),
+                   lever_arm=str(attrs["lever_arm"]), friction=str(attrs["friction"]),
+                   max_overlap=float(attrs["max_overlap"]),
+                   rebuild_every_step=bool(attrs["rebuild_every_step"]),
+                   check_time_step=bool(attrs.get("check_time_step", True)), _checkpoint=ck)
 
     def _restore(self, ck: dict) -> None:
         self.forces = np.ascontiguousarray(ck["forces"])
@@ -425,8 +428,7 @@ class _Grains:
         self.v[self.immobile] = 0.0
         self.w[self.immobile] = 0.0
         self.f, self.t, self.f_ext = forces[o], torques[o], np.ascontiguousarray(f_ext, dtype=np.float64)[o]
-        self.masses = 4.0 / 3.0 * np.pi * self.radii**3 * self.densities
-        self.inertia = 0.4 * self.masses * self.radii**2
+        self.masses, self.inertia = state.masses[o], state.moments_of_inertia[o]
         self.inv_m = np.where(self.immobile, 0.0, 1.0 / self.masses)
         self.inv_i = np.where(self.immobile, 0.0, 1.0 / self.inertia)
 
