@@ -41,6 +41,8 @@ def one_run(length, width, seed, velocity, dt, friction, sim_time, observe_every
             "filling_final": res["filling_final"], "phi_wall": fit.get("phi_wall"), "slope_a": fit.get("slope_a"),
             "kinetic_fraction": res["energy"]["final_kinetic_fraction"], "kinetic_plateau": res["kinetic_plateau"],
             "front_times": series["time"].tolist(), "fronts": series["wave_front"].tolist(),
+            "kinetic": (series["kinetic_translational"] + series["kinetic_rotational"]).tolist(),
+            "impact_energy": res["energy"]["impact_energy"],
             "wall_seconds": wall, "grains": len(sim.state)}
 
 

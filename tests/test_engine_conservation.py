@@ -70,7 +70,7 @@ def test_adhesive_collision_energy_error_is_bounded_by_the_adhesion_jump(speed):
     kick against the partial step inside the contact): the energy error of one bounce
     (two crossings) is bounded by f_adh v Δt, and the reference makes the same error."""
     material = SILICA.replace(damping_time=0.0, **FRICTIONLESS)
-    sim = adem.Simulation(colliding_pair(speed), material=material, dt=DT, threads=1)
+    sim = adem.Simulation(colliding_pair(speed), material=material, dt=DT, threads=1, friction="explicit")
     ref = reference_of(sim, material=material)
     e0 = sim.observables()["total_energy"]
     _collide_until_apart(sim, block=100)
@@ -184,7 +184,7 @@ def test_angular_momentum_with_the_radius_lever_arm_changes_by_the_sliding_torqu
     exactly Δt/2 (G_k + G_{k+1}), G = Σ_contacts δ n × F_t — checked here with G from the
     reference contact law at the engine's states (x_k, u_{k−1/2} = v_k − Δt/2 F_k/m)."""
     state, c0 = _free_cluster(np.random.default_rng(3))
-    sim = adem.Simulation(state, dt=DT, threads=1, lever_arm="radius")
+    sim = adem.Simulation(state, dt=DT, threads=1, lever_arm="radius", friction="explicit")
     ref = reference_of(sim)
     m = sim.state.masses[:, None]
     inertia = sim.state.moments_of_inertia[:, None]

@@ -50,7 +50,7 @@ def test_pair_at_rest_in_contact_settles_to_equilibrium_overlap(start, radii):
 
 # ------------------------------------------------------------------ collisions vs reference
 def _compare_collision(state, steps, lever_arm="radius", material=SILICA, check_every=1):
-    sim = adem.Simulation(state, material=material, dt=DT, threads=1, lever_arm=lever_arm)
+    sim = adem.Simulation(state, material=material, dt=DT, threads=1, lever_arm=lever_arm, friction="explicit")
     ref = reference_of(sim, material=material, lever_arm=lever_arm)
     v_scale = np.linalg.norm(state.velocities[1] - state.velocities[0])
     w_scale = max(np.abs(state.angular_velocities).max(), v_scale / R)
@@ -199,7 +199,7 @@ def test_forces_of_a_random_cluster_across_the_periodic_corner_match_reference()
     w = rng.normal(size=(n, 3)) * rng.choice([1e3, 1e6], size=(n, 1))
     state = adem.State(x, radii, box, velocities=v, angular_velocities=w, immobile=immobile)
     ref = reference_of(state)  # from the unwrapped, unshifted input
-    sim = adem.Simulation(state, dt=DT, threads=2)
+    sim = adem.Simulation(state, dt=DT, threads=2, friction="explicit")
     assert len(ref.info) >= 10
     np.testing.assert_allclose(sim.forces, ref.F, rtol=0, atol=1e-9 * F_ADH)
     np.testing.assert_allclose(sim.torques, ref.T, rtol=0, atol=1e-9 * F_ADH * R)
@@ -248,16 +248,16 @@ def test_compiled_kernels_use_the_present_source_of_the_contact_law():
     rng = np.random.default_rng(5)
     names = list(inspect.signature(contact.pair_interaction).parameters)
     assert names == ["dx", "dy", "dz", "ri", "rj", "vix", "viy", "viz", "vjx", "vjy", "vjz",
-                     "wix", "wiy", "wiz", "wjx", "wjy", "wjz", "p", "g", "k", "zmi", "zmj", "zii", "zij"]
+                     "wix", "wiy", "wiz", "wjx", "wjy", "wjz", "p", "g", "k", "load_i", "load_j"]
     for _ in range(3):
         v = rng.normal(size=(2, 3)) * 0.5
         w = rng.normal(size=(2, 3)) * 3e5
         state = bonded_pair(direction=rng.normal(size=3), radii=(R, 0.8 * R), overlap_=rng.uniform(0.2, 3) * 4.8e-10,
                             velocities=v, angular_velocities=w)
-        sim = adem.Simulation(state, dt=DT, threads=1)
+        sim = adem.Simulation(state, dt=DT, threads=1, friction="explicit")
         d = state.positions[1] - state.positions[0]
         args = [*d, *state.radii, *v[0], *v[1], *w[0], *w[1], sim.params]
-        args += [np.zeros((1, contact.N_MEMORY)), 0, 0.0, 0.0, 0.0, 0.0]  # fresh memory; explicit friction
+        args += [np.zeros((1, contact.N_MEMORY)), 0, 0.0, 0.0]  # fresh memory; explicit friction
         out = contact.pair_interaction(*args)
         scale_f = np.abs(out[0:3]).max()
         np.testing.assert_allclose(sim.forces[0], out[0:3], rtol=0, atol=1e-12 * scale_f)

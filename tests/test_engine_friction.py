@@ -31,7 +31,7 @@ def _limits(ri, rj):
 
 def _pair_sim(v=None, w=None, radii=(R, R), lever="radius"):
     state = bonded_pair(radii=radii, velocities=v, angular_velocities=w)
-    return adem.Simulation(state, dt=DT, threads=1, lever_arm=lever)
+    return adem.Simulation(state, dt=DT, threads=1, lever_arm=lever, friction="explicit")  # model.md as written
 
 
 def _rel_sliding(sim, lever="radius"):
@@ -171,46 +171,162 @@ def test_explicit_damping_constants_override_the_time_step_defaults():
     _close(sim.torques[0], -3e-19 * 10 * n, 3e-18)
 
 
-# ------------------------------------------------------------------ implicit friction update
-def _implicit_sim(state, dt=DT):
-    return adem.Simulation(state, dt=dt, threads=1, friction="implicit")
+# ------------------------------------------------------------------ limited friction update
+from adem.model import contact  # noqa: E402
+from adem.simulation import STABILITY_BOUND  # noqa: E402
 
 
-def test_implicit_sliding_uses_the_closed_form_effective_damping():
-    """One bond, Z = 1 pair per grain: η_eff = η_t / (1 + η_t Δt (2/m + 2R²/I))."""
+def _cross_matrix(n):
+    return np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+
+
+def _damping_rows(n, radius, side):
+    """B of one grain's side of a contact (side +1 for i, −1 for j): the 7 rows (sliding
+    3, rolling 3, twisting 1) of the relative rates that the viscous terms damp, as
+    linear maps of the grain's (v, ω), written from model.md §2."""
+    p = np.eye(3) - np.outer(n, n)
+    b = np.zeros((7, 6))
+    b[0:3, 0:3] = side * p
+    b[0:3, 3:6] = -radius * _cross_matrix(n)     # (R ω) × n = −R [n]× ω, for i and j alike
+    b[3:6, 3:6] = side * p
+    b[6, 3:6] = side * n
+    return b
+
+
+def _grain_norm(n, radius, mass, inertia, eta):
+    h = np.sqrt(np.array([eta[0]] * 3 + [eta[1]] * 3 + [eta[2]]))
+    m = np.array([mass] * 3 + [inertia] * 3)
+    return np.linalg.norm(h[:, None] * _damping_rows(n, radius, 1) / np.sqrt(m)[None, :], ord=2)
+
+
+def test_grain_damping_norm_is_the_spectral_norm_of_its_rows():
+    rng = np.random.default_rng(3)
+    for radius, scale in ((R, 1.0), (0.4 * R, 1.0), (R, 7.0), (2 * R, 0.3)):
+        mass = 4 / 3 * math.pi * radius**3 * 2000.0
+        inertia = 0.4 * mass * radius**2
+        eta = (scale * ETA_T, ETA_R / scale, ETA_W * scale)
+        n_ = rng.normal(size=3)
+        n_ /= np.linalg.norm(n_)
+        expected = _grain_norm(n_, radius, mass, inertia, eta)
+        got = contact.grain_damping_norm(1 / mass, 1 / inertia, radius, *eta)
+        assert got == pytest.approx(expected, rel=1e-12)
+
+
+def _viscous_rate(state, loads, dt, bound):
+    """Largest eigenvalue Δt λ of Δt M⁻¹ D for the viscous parts of every contact of a
+    State (all pairs with δ > 0, minimum image), each contact's damping scaled as the
+    limited update does (bound None: unscaled, the explicit update)."""
+    x, radii = state.positions, state.radii
+    inv_m = np.where(state.immobile, 0.0, 1.0 / state.masses)
+    inv_i = np.where(state.immobile, 0.0, 1.0 / state.moments_of_inertia)
+    n = len(x)
+    d = np.zeros((6 * n, 6 * n))
+    h = np.array([ETA_T] * 3 + [ETA_R] * 3 + [ETA_W])
+    for i in range(n):
+        for j in range(i + 1, n):
+            r = x[j] - x[i]
+            r[0] -= state.box.lx * round(r[0] / state.box.lx)
+            r[1] -= state.box.ly * round(r[1] / state.box.ly)
+            dist = np.linalg.norm(r)
+            if dist >= radii[i] + radii[j]:
+                continue
+            nn = r / dist
+            b = np.zeros((7, 6 * n))
+            b[:, 6 * i:6 * i + 6] = _damping_rows(nn, radii[i], 1)
+            b[:, 6 * j:6 * j + 6] = _damping_rows(nn, radii[j], -1)
+            scale = 1.0 if bound is None else min(1.0, bound / max(loads[i], loads[j]))
+            d += scale * b.T @ (h[:, None] * b)
+    m_half = np.sqrt(np.stack([inv_m, inv_m, inv_m, inv_i, inv_i, inv_i], axis=1).ravel())
+    return dt * np.linalg.eigvalsh(m_half[:, None] * d * m_half[None, :]).max()
+
+
+def _cuboctahedron(radius_ratio=1.0):
+    """A grain and its 12 nearest fcc neighbours, every bond at δ_eq (force-free): the
+    outer grains have 5 contacts, the centre 12."""
+    delta = equilibrium_overlap_brentq(SILICA)
+    d = 2 * R - delta
+    dirs = [np.array(v, dtype=float) / math.sqrt(2) for v in
+            ((1, 1, 0), (1, -1, 0), (-1, 1, 0), (-1, -1, 0), (1, 0, 1), (1, 0, -1), (-1, 0, 1), (-1, 0, -1),
+             (0, 1, 1), (0, 1, -1), (0, -1, 1), (0, -1, -1))]
+    positions = np.array([[0.0, 0.0, 0.0]] + [d * u for u in dirs]) + 10 * R
+    return adem.State(positions, np.full(13, R * radius_ratio), adem.Box(40 * R, 40 * R))
+
+
+def _loads_of(state, dt):
+    sim = adem.Simulation(state.copy(), dt=dt, threads=1)
+    return sim._g.load[np.argsort(sim._g.order)]
+
+
+def test_limited_damping_keeps_the_viscous_rate_below_the_bound_where_explicit_exceeds_two():
+    """The block-Gershgorin bound behind contact.stability_loads, checked against the
+    eigenvalues of the assembled damping matrix of a dense cluster."""
+    state = _cuboctahedron()
+    loads = _loads_of(state, DT)
+    explicit = _viscous_rate(state, loads, DT, None)
+    limited = _viscous_rate(state, loads, DT, STABILITY_BOUND)
+    assert explicit > 2.0          # the explicit update is unstable on this cluster
+    assert limited <= STABILITY_BOUND < 2.0
+
+
+def test_limited_damping_of_a_lone_bond_is_the_explicit_one():
+    """One bond: S = Δt ‖C‖ · 2‖C‖ ≈ 0.85 < c, so nothing is scaled."""
     speed = 1e-3
-    sim = _implicit_sim(bonded_pair(velocities=[0.5 * speed * e, -0.5 * speed * e]))
-    m, inertia = SILICA.mass, SILICA.moment_of_inertia
-    eta_eff = ETA_T / (1 + ETA_T * DT * (2 / m + 2 * R**2 / inertia))
-    _close(sim.forces[0], -eta_eff * speed * e, eta_eff * speed)
+    state = bonded_pair(velocities=[0.5 * speed * e, -0.5 * speed * e], angular_velocities=[10 * e2, 30 * n])
+    limited = adem.Simulation(state.copy(), dt=DT, threads=1, friction="limited")
+    explicit = adem.Simulation(state.copy(), dt=DT, threads=1, friction="explicit")
+    norm = _grain_norm(n, R, SILICA.mass, SILICA.moment_of_inertia, (ETA_T, ETA_R, ETA_W))
+    assert limited._g.load == pytest.approx([2 * DT * norm**2] * 2, rel=1e-12)
+    assert np.array_equal(limited.forces, explicit.forces) and np.array_equal(limited.torques, explicit.torques)
 
 
-def test_implicit_rolling_and_twisting_use_the_closed_form_effective_damping():
-    rate = 10.0
-    sim = _implicit_sim(bonded_pair(angular_velocities=[0.5 * rate * (e + n), -0.5 * rate * (e + n)]))
-    inertia = SILICA.moment_of_inertia
-    eta_r = ETA_R / (1 + ETA_R * DT * 2 / inertia)
-    eta_w = ETA_W / (1 + ETA_W * DT * 2 / inertia)
-    _close(sim.torques[0], -eta_r * rate * e - eta_w * rate * n, eta_r * rate)
+def test_limited_damping_scales_a_crowded_contact_by_the_closed_form_factor():
+    """Only outer grain 1 moves, so the centre feels one contact, the bond 0–1, damped by
+    c / max(S_0, S_1) times the explicit force (S from the listed pairs: 12 for the centre)."""
+    state = _cuboctahedron()
+    state.velocities[1] = 1e-3 * np.cross(state.positions[1] - state.positions[0], [0, 0, 1]) / R
+    limited = adem.Simulation(state.copy(), dt=DT, threads=1)
+    loads = limited._g.load[np.argsort(limited._g.order)]
+    explicit = adem.Simulation(state.copy(), dt=DT, threads=1, friction="explicit")
+    factor = STABILITY_BOUND / max(loads[0], loads[1])
+    assert 0 < factor < 1
+    np.testing.assert_allclose(limited.forces[0], factor * explicit.forces[0], rtol=1e-9, atol=1e-22)
+    assert np.abs(explicit.forces[0]).max() > 1e-9
 
 
-def test_implicit_friction_converges_to_the_explicit_one_as_dt_shrinks():
-    """At fixed physical η the two updates differ by the factor 1 + η Δt κ → 1."""
-    speed = 1e-3
-    ratios = []
-    for dt in (5e-11, 5e-12, 5e-13):
-        state = bonded_pair(velocities=[0.5 * speed * e, -0.5 * speed * e])
-        explicit = adem.Simulation(state.copy(), dt=dt, threads=1).forces[0]
-        implicit = _implicit_sim(state.copy(), dt).forces[0]
-        ratios.append(np.linalg.norm(implicit) / np.linalg.norm(explicit))
-    kappa = 2 / SILICA.mass + 2 * R**2 / SILICA.moment_of_inertia
-    expected = [1.0 / (1.0 + ETA_T * dt * kappa) for dt in (5e-11, 5e-12, 5e-13)]
-    assert ratios == pytest.approx(expected, rel=1e-9)
-    assert 1.0 - ratios[2] < 0.01  # within 1 % of the explicit force at Δt = 0.5 ps
+def test_limited_friction_is_the_explicit_one_once_dt_is_small_enough():
+    """At fixed physical η the loads scale with Δt: below c/S_max nothing is scaled."""
+    state = _cuboctahedron()
+    state.velocities[:] = np.random.default_rng(1).normal(scale=1e-3, size=(13, 3))
+    dt = DT * STABILITY_BOUND / _loads_of(state, DT).max() * 0.99
+    a = adem.Simulation(state.copy(), dt=dt, threads=1)
+    b = adem.Simulation(state.copy(), dt=dt, threads=1, friction="explicit")
+    a.run(200)
+    b.run(200)
+    assert np.array_equal(a.state.velocities, b.state.velocities)
 
 
-def test_implicit_friction_keeps_a_pair_with_a_small_partner_at_rest():
-    """The configuration on which the explicit update is unstable (eigenvalue 2.78 > 2)."""
-    sim = _implicit_sim(bonded_pair(radii=(R, 0.6 * R)))
-    sim.run(2000)
-    assert sim.observables()["kinetic"] < 1e-30
+@pytest.mark.parametrize("ratio", [0.6, 0.3, 0.1])
+def test_limited_friction_keeps_a_pair_with_a_small_partner_at_rest(ratio):
+    """Unequal partners couple sliding and rolling: the explicit update is unstable on
+    them (its round-off grows), the limited one stays at rest."""
+    explicit = adem.Simulation(bonded_pair(radii=(R, ratio * R)), dt=DT, threads=1, friction="explicit")
+    explicit.run(3000)
+    limited = adem.Simulation(bonded_pair(radii=(R, ratio * R)), dt=DT, threads=1)
+    limited.run(3000)
+    assert explicit.observables()["kinetic"] > 1e-28
+    assert limited.observables()["kinetic"] < 1e-36
+
+
+def test_limited_friction_damps_a_spinning_dense_cluster_that_explicit_heats():
+    """Random spins with no net angular momentum (no rigid rotation to keep)."""
+    state = _cuboctahedron()
+    spins = np.random.default_rng(2).normal(scale=1e3, size=(13, 3))
+    state.angular_velocities[:] = spins - spins.mean(axis=0)
+    results = {}
+    for friction in ("explicit", "limited"):
+        sim = adem.Simulation(state.copy(), dt=DT, threads=1, friction=friction)
+        k0 = sim.observables()["kinetic"]
+        sim.run(20000)
+        results[friction] = sim.observables()["kinetic"]
+    assert results["limited"] < 1e-6 * k0
+    assert results["explicit"] > 1e-2 * k0

@@ -28,18 +28,6 @@ def test_force_free_tree_aggregate_does_not_self_heat(seed):
     assert sim.observables()["contacts"] == 19
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "numerical instability of the explicit friction update: the default η_t = 0.1 m/Δt, "
-    "η_r = η_w = 0.1 I/Δt use the mass of Material.radius, and for a contact with a grain of "
-    "radius < 0.66 R the sliding/rolling update has an eigenvalue > 2 (2.78 at 0.6 R): "
-    "round-off (1e-36 N) grows by 1.78x per step with alternating sign up to the friction cap, "
-    "and the pair starts to spin (~10 rad/s)"))
-def test_pair_with_a_small_partner_at_rest_stays_at_rest():
-    sim = adem.Simulation(bonded_pair(radii=(R, 0.6 * R)), dt=DT, threads=1)
-    sim.run(2000)
-    assert sim.observables()["kinetic"] < 1e-30
-
-
 # ------------------------------------------------------------------ reproducibility
 def _impact_sim(threads=2):
     sim = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=threads)

@@ -23,7 +23,10 @@ from .state import State
 __all__ = ["Simulation", "SimulationUnstable"]
 
 LEVER_ARMS = {"radius": 0.0, "contact": 1.0}
-FRICTION_SCHEMES = ("explicit", "implicit")
+FRICTION_SCHEMES = ("explicit", "limited")
+# The "limited" friction keeps the bound S of contact.stability_loads on Δt λ below this
+# (the explicit viscous update is stable for Δt λ < 2).
+STABILITY_BOUND = 1.9
 
 
 GRAINS_PER_THREAD = 5000
@@ -59,8 +62,10 @@ class Simulation:
         the number of work chunks, and results are bitwise reproducible for a given count.
     lever_arm : "radius" (model.md: torques with lever R_i) or "contact" (R_i − δ/2, the
         distance to the contact point, which conserves angular momentum exactly).
-    friction : "explicit" (model.md: −η u capped) or "implicit" (the per-contact implicit
-        update of adem.model.contact.implicit_damping, stable for any number of contacts).
+    friction : "limited" (default: the damping constants of a contact are scaled down
+        where the explicit update could turn unstable, see adem.model.contact.
+        stability_loads; stable for any number of contacts) or "explicit" (model.md as
+        written: −η u capped, unstable in grains with three or more sliding contacts).
     max_initial_overlap : a ValueError is raised if two grains start overlapping by more
         than this fraction of the smaller radius.
     max_overlap : the run stops with SimulationUnstable if an overlap exceeds this fraction
@@ -71,7 +76,7 @@ class Simulation:
 
     def __init__(self, state: State, material: Material | None = None, dt: float = 5e-11, *,
                  wall: State | None = None, skin: float | None = None, threads: int | None = None,
-                 lever_arm: str = "radius", friction: str = "explicit", max_initial_overlap: float = 0.01,
+                 lever_arm: str = "radius", friction: str = "limited", max_initial_overlap: float = 0.01,
                  max_overlap: float = 0.5,
                  rebuild_every_step: bool = False, check_time_step: bool = True, _checkpoint: dict | None = None):
         if not isinstance(state, State):
@@ -111,7 +116,7 @@ class Simulation:
         eta_t, eta_r, eta_w = m.damping()
         self.params = np.array([m.reduced_modulus, m.shear_modulus, m.damping_time, m.gamma_eff,
                                 m.rolling_length, eta_t, eta_r, eta_w, LEVER_ARMS[lever_arm],
-                                self.dt if friction == "implicit" else 0.0])
+                                1.0 / STABILITY_BOUND if friction == "limited" else 0.0])
         n = len(self.state)
         self.n_chunks = self.threads if _checkpoint is None else _checkpoint["n_chunks"]
         self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
@@ -126,6 +131,7 @@ class Simulation:
             self.rebuilds = 0
             self._g = _Grains(self.state, self.forces, self.torques, self.external_force, np.arange(n))
             self._rebuild(close=False)
+            self._start_loads()
             self._check_initial_overlaps(max_initial_overlap)
             self._evaluate_forces()
         else:
@@ -169,15 +175,24 @@ class Simulation:
         self._memory = np.zeros((len(self._pairs[0]), contact.N_MEMORY), dtype=contact.MEMORY_DTYPE)
         self.rebuilds += 1
 
+    def _start_loads(self) -> None:
+        """Each grain's friction norm and the stability loads of its present contacts (the
+        engine updates them at every force evaluation), for the limited friction."""
+        g = self._g
+        g.norm = math.sqrt(self.dt) * contact.grain_damping_norm(g.inv_m, g.inv_i, g.radii, *self.params[5:8])
+        pi, pj, sx, sy = self._pairs
+        d = g.x[pj] - g.x[pi]
+        d[:, 0] += sx
+        d[:, 1] += sy
+        touching = np.einsum("ij,ij->i", d, d) < (g.radii[pi] + g.radii[pj]) ** 2
+        g.load = contact.stability_loads(g.norm, pi[touching], pj[touching])
+        g.load_next = np.zeros(len(g.x))
+
     def _chunk_pairs(self) -> None:
-        """Split the pair list into the work chunks, with their halo buffers, and count each
-        grain's listed pairs Z for the implicit friction (Z/m, Z/I)."""
-        n = len(self.state)
-        z = np.bincount(self._pairs[0], minlength=n) + np.bincount(self._pairs[1], minlength=n)
-        self._coupling = (z * self._g.inv_m, z * self._g.inv_i)
+        """Split the pair list into the work chunks, with their halo buffers."""
         self._bounds, self._owner_end, halo = cpu.pair_chunks(self._pairs[0], self._pairs[1], len(self.state),
                                                               self.n_chunks)
-        self._halo_f = np.zeros((self.n_chunks, halo, 3))
+        self._halo_f = np.zeros((self.n_chunks, halo, 4))  # force (3) and stability load
         self._halo_t = np.zeros((self.n_chunks, halo, 3))
 
     def _check_time_step(self) -> None:
@@ -216,8 +231,8 @@ class Simulation:
         g = self._g
         self._set_threads()
         bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
-                                  self._bounds, self.params, self._memory, *self._coupling, self._owner_end, self._halo_f, self._halo_t,
-                                  self._chunk_acc, self._acc,
+                                  self._bounds, self.params, self._memory, g.norm, g.load, g.load_next,
+                                  self._owner_end, self._halo_f, self._halo_t, self._chunk_acc, self._acc,
                                   self.max_overlap)
         g.pull(self.state, self.forces, self.torques)
         if bad:
@@ -228,6 +243,7 @@ class Simulation:
         if self._g.differs(self.state, self.external_force):
             self._g = _Grains(self.state, self.forces, self.torques, self.external_force, self._g.order)
             self._rebuild(close=False)
+            self._start_loads()
             self._evaluate_forces()
 
     def _set_threads(self) -> None:
@@ -287,8 +303,8 @@ class Simulation:
             completed, status = cpu.advance(
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
                 g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
-                self.params, self._memory, *self._coupling, self._owner_end, self._halo_f, self._halo_t, self._chunk_acc,
-                self._chunk_max, self._acc, self.max_overlap)
+                self.params, self._memory, g.norm, g.load, g.load_next, self._owner_end, self._halo_f,
+                self._halo_t, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:
@@ -307,14 +323,14 @@ class Simulation:
 
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
-                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t, self._coupling), memory=self._memory.copy(),
+                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t), memory=self._memory.copy(),
                     step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
         self._g = snap["grains"]
         self._acc[:] = snap["acc"]
         self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
-        self._bounds, self._owner_end, self._halo_f, self._halo_t, self._coupling = snap["chunks"]
+        self._bounds, self._owner_end, self._halo_f, self._halo_t = snap["chunks"]
         self._memory = snap["memory"]
         self.step = snap["step"]
         self._g.pull(self.state, self.forces, self.torques)
@@ -354,7 +370,8 @@ class Simulation:
                 h.create_dataset(f"state/{name}", data=arr)
             for name, arr in (("forces", self.forces), ("torques", self.torques),
                               ("external_force", self.external_force), ("acc", self._acc),
-                              ("x_ref", self._x_ref), ("order", self._g.order), ("pair_memory", self._memory)):
+                              ("x_ref", self._x_ref), ("order", self._g.order), ("pair_memory", self._memory),
+                              ("stability_load", self._g.load)):
                 h.create_dataset(f"sim/{name}", data=arr)
             for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), self._pairs):
                 h.create_dataset(f"sim/{name}", data=arr)
@@ -407,6 +424,8 @@ class Simulation:
         self._x_ref = np.ascontiguousarray(ck["x_ref"])
         self._pairs = tuple(np.ascontiguousarray(ck[k]) for k in ("pair_i", "pair_j", "shift_x", "shift_y"))
         self._chunk_pairs()
+        self._start_loads()
+        self._g.load = np.ascontiguousarray(ck["stability_load"])
         self._memory = np.ascontiguousarray(ck["pair_memory"])
         self.step = ck["step"]
         self.rebuilds = ck["rebuilds"]
@@ -417,7 +436,7 @@ class _Grains:
     rebuild); internal grain k is grain ``order[k]`` of the user's State."""
 
     _ARRAYS = ("x", "v", "w", "images", "radii", "densities", "immobile", "f", "t", "f_ext",
-               "masses", "inertia", "inv_m", "inv_i", "order")
+               "masses", "inertia", "inv_m", "inv_i", "order", "norm", "load", "load_next")
 
     def __init__(self, state: State, forces, torques, f_ext, order):
         o = np.ascontiguousarray(order, dtype=np.int64)
@@ -431,6 +450,8 @@ class _Grains:
         self.masses, self.inertia = state.masses[o], state.moments_of_inertia[o]
         self.inv_m = np.where(self.immobile, 0.0, 1.0 / self.masses)
         self.inv_i = np.where(self.immobile, 0.0, 1.0 / self.inertia)
+        # friction norms and stability loads (Simulation._start_loads), the next loads' sums
+        self.norm, self.load, self.load_next = np.zeros(len(o)), np.zeros(len(o)), np.zeros(len(o))
 
     def permute(self, perm) -> None:
         for name in self._ARRAYS:

@@ -54,7 +54,7 @@ _drop_stale_cache()
 # The contact law's plain functions, compiled in place so that they call each other compiled.
 for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
               "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion",
-              "implicit_damping"):
+              "damping_scale"):
     setattr(contact, _name, njit(cache=True, inline="always")(getattr(contact, _name)))
 _pair = njit(cache=True, inline="always")(contact.pair_interaction)
 _closing = njit(cache=True, inline="always")(contact.closing_power)
@@ -108,12 +108,14 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max):
 
 
 @njit(cache=True, parallel=True)
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi, f, t,
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t,
                 owner_end, halo_f, halo_t, chunk_acc, overlap_limit):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
-    largest δ − overlap_limit · min(R_i, R_j), positive when exceeded)."""
+    largest δ − overlap_limit · min(R_i, R_j), positive when exceeded).  Each contact also
+    adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the
+    per-grain pass makes the stability loads of the next evaluation."""
     nch = bounds.shape[0] - 1
     for c in prange(nch):
         end = owner_end[c]
@@ -145,7 +147,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi,
             (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
              el, ad, pw_n, pw_s, pw_r, pw_w, delta) = _pair(
                 dx, dy, dz, ri, rj, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k, zm[i], zm[j], zi[i], zi[j])
+                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k, load[i], load[j])
             p_n += pw_n
             p_s += pw_s
             p_r += pw_r
@@ -158,10 +160,14 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi,
             t[i, 0] += tix
             t[i, 1] += tiy
             t[i, 2] += tiz
+            weight = norm[i] + norm[j]
+            load_next[i] += weight
             if j < end:  # j is this chunk's: write it directly, else into the halo
                 fj, tj, o = f, t, j
+                load_next[j] += weight
             else:
                 fj, tj, o = hf, ht, j - end
+                hf[o, 3] += weight
             fj[o, 0] -= fx
             fj[o, 1] -= fy
             fj[o, 2] -= fz
@@ -197,9 +203,11 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi,
 
 
 @njit(cache=True, inline="always")
-def _add_halos(i, f, t, owner_end, halo_f, halo_t):
-    """Add the halo contributions to grain i in chunk order and clear them; returns
-    whether its force and torque are finite."""
+def _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
+    """Add the halo contributions to grain i in chunk order and clear them, and make its
+    stability load norm_i · Σ_contacts (norm_i + norm_j) (contact.stability_loads) from
+    this evaluation's contacts; returns whether its force and torque are finite."""
+    s = load_next[i]
     for c in range(owner_end.shape[0]):
         o = i - owner_end[c]
         if 0 <= o < halo_f.shape[1]:
@@ -208,6 +216,10 @@ def _add_halos(i, f, t, owner_end, halo_f, halo_t):
                 t[i, k] += halo_t[c, o, k]
                 halo_f[c, o, k] = 0.0
                 halo_t[c, o, k] = 0.0
+            s += halo_f[c, o, 3]
+            halo_f[c, o, 3] = 0.0
+    load[i] = norm[i] * s
+    load_next[i] = 0.0
     return (math.isfinite(f[i, 0]) and math.isfinite(f[i, 1]) and math.isfinite(f[i, 2])
             and math.isfinite(t[i, 0]) and math.isfinite(t[i, 1]) and math.isfinite(t[i, 2]))
 
@@ -222,19 +234,20 @@ def _kick(i, hdt, v, w, f, t, inv_m, inv_i):
 
 
 @njit(cache=True, parallel=True)
-def finish_kick(dt, v, w, f, t, inv_m, inv_i, owner_end, halo_f, halo_t):
+def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t):
     """Complete the forces with the halos and give the second half kick.  Returns the
     number of grains with a non-finite force or torque."""
     bad = 0
     for i in prange(v.shape[0]):
-        if not _add_halos(i, f, t, owner_end, halo_f, halo_t):
+        if not _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
             bad += 1
         _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
     return bad
 
 
 @njit(cache=True, parallel=True)
-def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, owner_end, halo_f, halo_t, chunk_max):
+def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, owner_end, halo_f,
+                      halo_t, chunk_max):
     """One pass that ends a step and starts the next: halos, second half kick, first half
     kick, drift (the arithmetic of finish_kick followed by kick_drift).  Returns
     (non-finite grains, largest squared displacement since the list was built [m²])."""
@@ -244,7 +257,7 @@ def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, owner_end, 
     for c in prange(nch):
         worst = 0.0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            if not _add_halos(i, f, t, owner_end, halo_f, halo_t):
+            if not _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
                 bad += 1
             _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
             worst = max(worst, _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref))
@@ -271,22 +284,22 @@ def _collect(chunk_acc, acc, dt):
 
 
 @njit(cache=True)
-def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi,
+def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next,
                     owner_end, halo_f, halo_t, chunk_acc, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force."""
     f[:] = f_ext
     t[:] = 0.0
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi, f, t, owner_end, halo_f, halo_t,
-                chunk_acc, overlap_limit)
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t, owner_end,
+                halo_f, halo_t, chunk_acc, overlap_limit)
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
-    return finish_kick(0.0, v, w, f, t, zero, zero, owner_end, halo_f, halo_t)
+    return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t)
 
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, zm, zi, owner_end, halo_f, halo_t, chunk_acc,
+            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, owner_end, halo_f, halo_t, chunk_acc,
             chunk_max, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
@@ -305,17 +318,17 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
         if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, zm, zi, f, t, owner_end, halo_f,
-                    halo_t, chunk_acc, overlap_limit)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t,
+                    owner_end, halo_f, halo_t, chunk_acc, overlap_limit)
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
         if s == nsteps - 1:
-            if finish_kick(dt, v, w, f, t, inv_m, inv_i, owner_end, halo_f, halo_t) > 0:
+            if finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t) > 0:
                 return s, UNSTABLE_NONFINITE
         else:
-            bad, disp2 = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, owner_end, halo_f,
-                                           halo_t, chunk_max)
+            bad, disp2 = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next,
+                                           owner_end, halo_f, halo_t, chunk_max)
             if bad > 0:
                 return s, UNSTABLE_NONFINITE
             if force_rebuild or disp2 > limit2:

@@ -50,7 +50,7 @@ def _lattice(v):
 
 
 def _friction(v):
-    return None if v in ("explicit", "implicit") else "'explicit' or 'implicit'"
+    return None if v in ("limited", "explicit") else "'limited' or 'explicit'"
 
 
 def _lever(v):
@@ -99,7 +99,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "observe_every": Key(int, 1000, check=_positive, doc="steps between time-series rows"),
         "threads": Key(int, 0, check=_non_negative, doc="Numba threads, 0 = all cores"),
         "skin": Key((int, float), 0.1, check=_positive, doc="Verlet skin, in grain radii"),
-        "friction": Key(str, "explicit", check=_friction, doc="viscous friction update: 'explicit' or 'implicit'"),
+        "friction": Key(str, "limited", check=_friction,
+                        doc="viscous friction update: 'limited' (stable) or 'explicit' (model.md as written)"),
         "lever_arm": Key(str, "radius", check=_lever, doc="torque lever arm: 'radius' (model.md) or 'contact'"),
     },
     "analysis": {

@@ -15,7 +15,8 @@ Parameter vector ``p`` (float64 array) used by :func:`pair_interaction`:
     p[6] η_r    rolling damping                      [kg m²/s]
     p[7] η_w    twisting damping                     [kg m²/s]
     p[8] lever  0: torque lever arm R_i (model.md);  1: distance to the contact point R_i − δ/2
-    p[9] Δt     0: explicit viscous friction (model.md);  Δt [s]: implicit (see implicit_damping)
+    p[9] 1/c    0: explicit viscous friction (model.md);  > 0: ``limited``, damping scaled
+                by damping_scale to keep the explicit update stable (bound c < 2)
 
 Dissipated energy.  With velocity Verlet the force F_k evaluated at step k (from the
 half-step velocities u_{k−1/2}) acts through two half kicks whose exact work is
@@ -27,6 +28,8 @@ term really did on the grains, even when the damping relaxes a motion in a few s
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 N_PARAMS = 10
 # per-pair memory g[k, :]: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
@@ -73,18 +76,45 @@ def regularised_friction(ux, uy, uz, eta, cap):
     return s * ux, s * uy, s * uz
 
 
-def implicit_damping(eta, dt, coupling):
-    """Damping constant of the per-contact implicit (Jacobi) update: η / (1 + η Δt κ).
+def damping_scale(load_i, load_j, inv_bound):
+    """Factor ≤ 1 on the three damping constants of a contact in the ``limited`` friction
+    update: 1 / max(1, max(S_i, S_j) / c), with S the grains' stability loads (see
+    :func:`stability_loads`) and inv_bound = 1/c."""
+    s = max(load_i, load_j) * inv_bound
+    return 1.0 / s if s > 1.0 else 1.0
 
-    The explicit viscous force −η u relaxes the contact's relative motion u at the rate
-    η κ_c, κ_c its inverse inertia (1/m_i + 1/m_j + l_i²/I_i + l_j²/I_j for sliding,
-    1/I_i + 1/I_j for rolling and twisting), and contacts sharing a grain add up: with
-    η Δt Σκ > 2 the update overshoots and grows.  Solving −η u_new with u_new = u − Δt κ F
-    for the worst case of all contacts of both grains acting together (κ = Z_i/m_i + … with
-    Z the grains' listed pairs) gives this η_eff; η_eff Δt κ < 1 whatever the number of
-    contacts, and η_eff → η as Δt → 0 at fixed physical η.
+
+def grain_damping_norm(inv_m, inv_i, radius, eta_t, eta_r, eta_w):
+    """‖H^½ B_g M_g^−½‖ [1/√s] of one grain's side of a contact (NumPy arrays or floats).
+
+    B_g maps the grain's velocity and spin to the contact's sliding velocity (3 rows,
+    lever arm ≤ R), rolling (3) and twisting (1) rates; H holds η_t, η_r, η_w; M_g is
+    diag(m, m, m, I, I, I).  In the tangent plane sliding and rolling couple through
+    β = √(η_t η_r) R / I, so the squared norm is the larger of
+    (α + δ)/2 + √(((α − δ)/2)² + β²), α = η_t (1/m + R²/I), δ = η_r / I, and η_w / I.
     """
-    return eta / (1.0 + eta * dt * coupling)
+    alpha = eta_t * (inv_m + radius * radius * inv_i)
+    delta = eta_r * inv_i
+    beta2 = eta_t * eta_r * radius * radius * inv_i * inv_i
+    top = 0.5 * (alpha + delta) + ((0.5 * (alpha - delta)) ** 2 + beta2) ** 0.5
+    return np.sqrt(np.maximum(top, eta_w * inv_i))
+
+
+def stability_loads(norm, pair_i, pair_j):
+    """Per-grain bound S_g [1] on the explicit viscous friction's rate Δt λ (NumPy), from
+    the contacts (pair_i, pair_j) and each grain's norm = √Δt ‖C_g‖ (:func:`grain_damping_norm`).
+
+    The viscous parts of all contacts act on the velocities through Δt M⁻¹ D, D = Σ_c
+    B_cᵀ H B_c; the explicit update is stable while its largest eigenvalue Δt λ < 2.  By
+    the block Gershgorin theorem on M^−½ D M^−½ (one 6×6 block per grain), Δt λ ≤ max_g
+    S_g with S_g = Σ_{c∋g} norm_g (norm_g + norm_h).  Scaling each contact's damping by
+    :func:`damping_scale` keeps every grain's sum, and so Δt λ, ≤ c.  The engine
+    accumulates the same sums over the contacts of each force evaluation and uses them
+    at the next one (``adem.engine.cpu``); this function gives the first ones.
+    """
+    w = norm[pair_i] + norm[pair_j]
+    n = len(norm)
+    return norm * (np.bincount(pair_i, weights=w, minlength=n) + np.bincount(pair_j, weights=w, minlength=n))
 
 
 def sliding_limit(a, shear_modulus):
@@ -158,11 +188,11 @@ def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wi
 
 def pair_interaction(dx, dy, dz, ri, rj,
                      vix, viy, viz, vjx, vjy, vjz,
-                     wix, wiy, wiz, wjx, wjy, wjz, p, g, k, zmi, zmj, zii, zij):
+                     wix, wiy, wiz, wjx, wjy, wjz, p, g, k, load_i, load_j):
     """Everything one contact does, for centres separated by (dx, dy, dz) = x_j − x_i.
 
-    zm, zi : Z/m [1/kg] and Z/I [1/(kg m²)] of grains i and j (Z their listed pairs; 0 for
-    immobile grains), used by the implicit friction update only.
+    load_i, load_j : the grains' stability loads (:func:`stability_loads`), used by the
+    ``limited`` friction update only (p[9] > 0).
 
     ``g[k]`` is the pair's memory of its last evaluation (module docs); it is read and
     overwritten.  Returns a tuple of 16 floats: force on i (3) [N], torque on i (3) [N m],
@@ -192,9 +222,10 @@ def pair_interaction(dx, dy, dz, ri, rj,
         eta_r = p[6]
         eta_w = p[7]
         if p[9] > 0.0:
-            eta_t = implicit_damping(eta_t, p[9], zmi + zmj + li * li * zii + lj * lj * zij)
-            eta_r = implicit_damping(eta_r, p[9], zii + zij)
-            eta_w = implicit_damping(eta_w, p[9], zii + zij)
+            scale = damping_scale(load_i, load_j, p[9])
+            eta_t *= scale
+            eta_r *= scale
+            eta_w *= scale
         ftx, fty, ftz = regularised_friction(vtx, vty, vtz, eta_t, sliding_limit(a, shear))
         fx = -fn * nx + ftx
         fy = -fn * ny + fty
