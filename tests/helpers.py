@@ -145,6 +145,7 @@ seed = 3
 [impact]
 velocity = 0.3
 [run]
+dt = 5e-11          # twice the default: these tests check the machinery, not converged physics
 max_time = {max_time}
 stop_when_settled = false
 frame_every = {frame_every}

@@ -42,7 +42,7 @@ def test_run_folder_holds_every_output(finished_run):
     provenance = rundir.read_json(os.path.join(run_dir, "provenance.json"))
     assert provenance["adem_version"] == adem.__version__ and provenance["seed"] == 3
     resolved = open(os.path.join(run_dir, "config.toml")).read()
-    assert "surface_energy = 0.025" in resolved and "dt = 5e-11" in resolved  # defaults written out
+    assert "surface_energy = 0.025" in resolved and "friction = \"limited\"" in resolved  # defaults written out
 
 
 def test_results_are_internally_consistent(finished_run):
@@ -172,7 +172,7 @@ def test_bad_configuration_names_the_key(raw, message):
 def test_config_defaults_are_resolved():
     config = resolve_config({"impact": {"velocity": 0.2}, "aggregate": {"length": 30, "width": 10, "filling": 0.2}})
     assert config["material"]["radius"] == adem.Material.silica().radius
-    assert config["run"]["dt"] == 5e-11 and config["analysis"]["slice_thickness"] == 5.3
+    assert config["run"]["dt"] == 2.5e-11 and config["analysis"]["slice_thickness"] == 5.3
 
 
 def _cli(*args):

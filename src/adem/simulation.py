@@ -1,7 +1,7 @@
 """The run loop: a State, the contact law's constants, the neighbour list, observers and
 checkpoints.  SI units throughout.
 
-    sim = Simulation(state, material=Material.silica(), dt=5e-11)
+    sim = Simulation(state, material=Material.silica(), dt=2.5e-11)
     sim.attach(lambda s: print(s.time, s.observables()["kinetic"]), every=1000)
     sim.run(10_000)
 """
@@ -54,7 +54,7 @@ class Simulation:
 
     state : State (mobile and immobile grains).  wall : optional State of immobile grains
         appended to ``state``.
-    material : Material (default silica).  dt : time step [s].
+    material : Material (default silica).  dt : time step [s] (default 25 ps, README "Viscous friction").
     skin : Verlet skin [m] (default 0.1 R); the list is rebuilt when a grain has moved
         more than skin/2 since the last build.
     threads : Numba threads (default: one per 5000 grains, at most all cores; below that
@@ -74,7 +74,7 @@ class Simulation:
     check_time_step : refuse a dt that cannot resolve a bond's oscillation (Δt ω > 0.5).
     """
 
-    def __init__(self, state: State, material: Material | None = None, dt: float = 5e-11, *,
+    def __init__(self, state: State, material: Material | None = None, dt: float = 2.5e-11, *,
                  wall: State | None = None, skin: float | None = None, threads: int | None = None,
                  lever_arm: str = "radius", friction: str = "limited", max_initial_overlap: float = 0.01,
                  max_overlap: float = 0.5,
