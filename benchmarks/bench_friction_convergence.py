@@ -2,11 +2,11 @@
 
 Runs the wall impact of a small slab (default 80R × 12R × 12R, 550 grains, φ = 0.2,
 0.3 m/s, 100 µs) with the explicit friction update at Δt = 25 and 12.5 ps (the converged
-reference) and the limited one at 50, 40, 33, 25 and 12.5 ps, plus two more seeds at the
+reference) and the limited one at 50, 40, 33, 30, 25 and 12.5 ps, plus two more seeds at the
 default 25 ps for the seed-to-seed scatter, and prints Z/Z0, ⟨φ⟩, φ(0), a (and their
 deviation from the reference), the final kinetic energy and the wave-front arrival
 times.  The damping constants are fixed physical inputs (Material.damping_time_step =
-50 ps), so only the numerics change with Δt.  About 45 min on one core.
+50 ps), so only the numerics change with Δt.  About 50 min on one core.
 
     .venv/bin/python benchmarks/bench_friction_convergence.py [--time 1e-4] [--length 80] [--width 12]
 """
@@ -70,7 +70,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     runs = []
     cases = [("explicit", dt, 1) for dt in (1.25e-11, 2.5e-11)]
-    cases += [("limited", dt, 1) for dt in (5e-11, 4e-11, 3.333e-11, 2.5e-11, 1.25e-11)]
+    cases += [("limited", dt, 1) for dt in (5e-11, 4e-11, 3.333e-11, 3e-11, 2.5e-11, 1.25e-11)]
     cases += [("limited", 2.5e-11, s) for s in (2, 3)]
     keys = ("length_ratio", "filling_final", "phi_wall", "slope_a")
     for friction, dt, seed in cases:
