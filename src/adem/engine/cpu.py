@@ -5,7 +5,7 @@ is sorted by its first grain i (< j), and the grains are sorted in space, so pai
 only touches grains from its first i upwards.  Chunk c owns the grains
 [owner_end[c−1], owner_end[c]) and adds forces straight into f and t there; a force on a
 grain j ≥ owner_end[c] (a few layers of grains past its end) goes into the chunk's own
-halo buffer instead, and the halos are added in chunk order when the grain is finished.  So every array
+halo buffer instead, and the per-grain pass adds the halos in chunk order.  So every array
 element has one writer and the result is bitwise the same for a given input and chunk
 count, however the threads are scheduled.
 """
@@ -71,7 +71,7 @@ ELASTIC, ADHESIVE = 4, 5                                            # at the las
 WALL_FX, WALL_FY, WALL_FZ = 6, 7, 8                                 # force of mobile grains on the wall [N]
 CONTACTS, MAX_OVERLAP, OVERLAP_EXCESS = 9, 10, 11                   # count, δ_max [m], max δ − limit·min(R_i, R_j)
 N_ACC = 12
-_N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, non-finite
+_N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, spare
 
 
 @njit(cache=True, inline="always")
@@ -107,6 +107,101 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max):
     return chunk_max.max()
 
 
+@njit(cache=True, parallel=True)
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t,
+                owner_end, halo_f, halo_t, chunk_acc, overlap_limit):
+    """Contact forces and torques of every listed pair added into f, t (which hold the
+    external forces and zero torques on entry) and the chunk halos; the per-chunk
+    energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
+    largest δ − overlap_limit · min(R_i, R_j), positive when exceeded).  Each contact also
+    adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the
+    per-grain pass makes the stability loads of the next evaluation."""
+    nch = bounds.shape[0] - 1
+    for c in prange(nch):
+        end = owner_end[c]
+        hf = halo_f[c]
+        ht = halo_t[c]
+        e_el = 0.0
+        e_ad = 0.0
+        p_n = 0.0
+        p_s = 0.0
+        p_r = 0.0
+        p_w = 0.0
+        wfx = 0.0
+        wfy = 0.0
+        wfz = 0.0
+        n_contact = 0
+        ov_max = 0.0
+        excess_max = -np.inf
+        for k in range(bounds[c], bounds[c + 1]):
+            i = pi[k]
+            j = pj[k]
+            dx = x[j, 0] + sx[k] - x[i, 0]
+            dy = x[j, 1] + sy[k] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            ri = radius[i]
+            rj = radius[j]
+            rs = ri + rj
+            if g[k, 8] == 0.0 and dx * dx + dy * dy + dz * dz >= rs * rs:
+                continue
+            (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
+             el, ad, pw_n, pw_s, pw_r, pw_w, delta) = _pair(
+                dx, dy, dz, ri, rj, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
+                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k, load[i], load[j])
+            p_n += pw_n
+            p_s += pw_s
+            p_r += pw_r
+            p_w += pw_w
+            if delta == 0.0:
+                continue
+            f[i, 0] += fx
+            f[i, 1] += fy
+            f[i, 2] += fz
+            t[i, 0] += tix
+            t[i, 1] += tiy
+            t[i, 2] += tiz
+            weight = norm[i] + norm[j]
+            load_next[i] += weight
+            if j < end:  # j is this chunk's: write it directly, else into the halo
+                fj, tj, o = f, t, j
+                load_next[j] += weight
+            else:
+                fj, tj, o = hf, ht, j - end
+                hf[o, 3] += weight
+            fj[o, 0] -= fx
+            fj[o, 1] -= fy
+            fj[o, 2] -= fz
+            tj[o, 0] += tjx
+            tj[o, 1] += tjy
+            tj[o, 2] += tjz
+            if immobile[i]:
+                wfx += fx
+                wfy += fy
+                wfz += fz
+            elif immobile[j]:
+                wfx -= fx
+                wfy -= fy
+                wfz -= fz
+            e_el += el
+            e_ad += ad
+            n_contact += 1
+            ov_max = max(ov_max, delta)
+            excess_max = max(excess_max, delta - overlap_limit * min(ri, rj))
+        a = chunk_acc[c]
+        a[0] = p_n
+        a[1] = p_s
+        a[2] = p_r
+        a[3] = p_w
+        a[4] = e_el
+        a[5] = e_ad
+        a[6] = wfx
+        a[7] = wfy
+        a[8] = wfz
+        a[9] = n_contact
+        a[10] = ov_max
+        a[11] = excess_max
+
+
 @njit(cache=True, inline="always")
 def _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
     """Add the halo contributions to grain i in chunk order and clear them, and make its
@@ -138,153 +233,36 @@ def _kick(i, hdt, v, w, f, t, inv_m, inv_i):
         w[i, k] += t[i, k] * ii
 
 
-@njit(cache=True, inline="always")
-def _finish_grain(i, dt, start_next, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, owner_end,
-                  halo_f, halo_t):
-    """End the step of grain i (halos, second half kick, stability load) and, with
-    ``start_next``, start the next one (first half kick, drift).  Returns (force finite,
-    squared displacement since the list was built [m²])."""
-    ok = _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t)
-    _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
-    if start_next:
-        return ok, _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref)
-    return ok, 0.0
+@njit(cache=True, parallel=True)
+def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t):
+    """Complete the forces with the halos and give the second half kick.  Returns the
+    number of grains with a non-finite force or torque."""
+    bad = 0
+    for i in prange(v.shape[0]):
+        if not _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
+            bad += 1
+        _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
+    return bad
 
 
 @njit(cache=True, parallel=True)
-def step_pass(dt, start_next, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, radius, immobile, pi, pj, sx, sy, bounds,
-              p, g, norm, load, load_next, owner_end, halo_f, halo_t, chunk_acc, chunk_max, overlap_limit):
-    """One force evaluation and the end of the step, in one pass over the grains.
-
-    Chunk c walks its grains [owner_end[c−1], owner_end[c]) in order and, for each grain
-    i, evaluates its pairs (i, j > i): contact forces and torques are added into f, t
-    (which hold the external forces and zero torques on entry) or, for j ≥ owner_end[c],
-    into the chunk's halo.  Every pair of grain i has then been seen (pairs are (k < j)),
-    so grain i is finished at once (second half kick; with ``start_next`` also the next
-    step's first half kick and drift) while its data are in cache, except the first
-    halo-length grains of a chunk, which may still receive halo forces from the chunks
-    before it: those are finished after the parallel pass.  The arithmetic and its order
-    are those of a separate force pass followed by a per-grain pass.
-
-    Per chunk, ``chunk_acc`` receives the dissipated powers, energies, wall force, overlap
-    statistics (slot 11: the largest δ − overlap_limit · min(R_i, R_j), positive when
-    exceeded) and the number of grains with a non-finite force (slot 12).  Each contact
-    also adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the
-    grain's stability load for the next evaluation is made.  Returns (grains with a
-    non-finite force or torque, largest squared displacement since the list was built).
-    """
-    nch = bounds.shape[0] - 1
-    n_halo = halo_f.shape[1]
+def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, owner_end, halo_f,
+                      halo_t, chunk_max):
+    """One pass that ends a step and starts the next: halos, second half kick, first half
+    kick, drift (the arithmetic of finish_kick followed by kick_drift).  Returns
+    (non-finite grains, largest squared displacement since the list was built [m²])."""
+    n = x.shape[0]
+    nch = chunk_max.shape[0]
+    bad = 0
     for c in prange(nch):
-        first = 0 if c == 0 else owner_end[c - 1]
-        end = owner_end[c]
-        deferred_end = first if c == 0 else min(end, first + n_halo)
-        hf = halo_f[c]
-        ht = halo_t[c]
-        e_el = 0.0
-        e_ad = 0.0
-        p_n = 0.0
-        p_s = 0.0
-        p_r = 0.0
-        p_w = 0.0
-        wfx = 0.0
-        wfy = 0.0
-        wfz = 0.0
-        n_contact = 0
-        ov_max = 0.0
-        excess_max = -np.inf
-        bad = 0
         worst = 0.0
-        k = bounds[c]
-        last = bounds[c + 1]
-        for i in range(first, end):
-            while k < last and pi[k] == i:
-                j = pj[k]
-                dx = x[j, 0] + sx[k] - x[i, 0]
-                dy = x[j, 1] + sy[k] - x[i, 1]
-                dz = x[j, 2] - x[i, 2]
-                ri = radius[i]
-                rj = radius[j]
-                rs = ri + rj
-                if g[k, 8] == 0.0 and dx * dx + dy * dy + dz * dz >= rs * rs:
-                    k += 1
-                    continue
-                (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
-                 el, ad, pw_n, pw_s, pw_r, pw_w, delta) = _pair(
-                    dx, dy, dz, ri, rj, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                    w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k, load[i], load[j])
-                k += 1
-                p_n += pw_n
-                p_s += pw_s
-                p_r += pw_r
-                p_w += pw_w
-                if delta == 0.0:
-                    continue
-                f[i, 0] += fx
-                f[i, 1] += fy
-                f[i, 2] += fz
-                t[i, 0] += tix
-                t[i, 1] += tiy
-                t[i, 2] += tiz
-                weight = norm[i] + norm[j]
-                load_next[i] += weight
-                if j < end:  # j is this chunk's: write it directly, else into the halo
-                    fj, tj, o = f, t, j
-                    load_next[j] += weight
-                else:
-                    fj, tj, o = hf, ht, j - end
-                    hf[o, 3] += weight
-                fj[o, 0] -= fx
-                fj[o, 1] -= fy
-                fj[o, 2] -= fz
-                tj[o, 0] += tjx
-                tj[o, 1] += tjy
-                tj[o, 2] += tjz
-                if immobile[i]:
-                    wfx += fx
-                    wfy += fy
-                    wfz += fz
-                elif immobile[j]:
-                    wfx -= fx
-                    wfy -= fy
-                    wfz -= fz
-                e_el += el
-                e_ad += ad
-                n_contact += 1
-                ov_max = max(ov_max, delta)
-                excess_max = max(excess_max, delta - overlap_limit * min(ri, rj))
-            if i >= deferred_end:
-                ok, d2 = _finish_grain(i, dt, start_next, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load,
-                                       load_next, owner_end, halo_f, halo_t)
-                bad += 0 if ok else 1
-                worst = max(worst, d2)
-        a = chunk_acc[c]
-        a[0] = p_n
-        a[1] = p_s
-        a[2] = p_r
-        a[3] = p_w
-        a[4] = e_el
-        a[5] = e_ad
-        a[6] = wfx
-        a[7] = wfy
-        a[8] = wfz
-        a[9] = n_contact
-        a[10] = ov_max
-        a[11] = excess_max
-        a[12] = bad
+        for i in range(c * n // nch, (c + 1) * n // nch):
+            if not _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
+                bad += 1
+            _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
+            worst = max(worst, _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref))
         chunk_max[c] = worst
-    for c in prange(1, nch):  # the grains that could receive halo forces, now complete
-        first = owner_end[c - 1]
-        bad = 0
-        worst = chunk_max[c]
-        for i in range(first, min(owner_end[c], first + n_halo)):
-            ok, d2 = _finish_grain(i, dt, start_next, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load,
-                                   load_next, owner_end, halo_f, halo_t)
-            bad += 0 if ok else 1
-            worst = max(worst, d2)
-        chunk_acc[c, 12] += bad
-        chunk_max[c] = worst
-    return int(chunk_acc[:, 12].sum()), chunk_max.max()
+    return bad, chunk_max.max()
 
 
 @njit(cache=True)
@@ -307,16 +285,16 @@ def _collect(chunk_acc, acc, dt):
 
 @njit(cache=True)
 def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next,
-                    owner_end, halo_f, halo_t, chunk_acc, chunk_max, acc, overlap_limit):
+                    owner_end, halo_f, halo_t, chunk_acc, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force."""
     f[:] = f_ext
     t[:] = 0.0
-    zero = np.zeros(v.shape[0])
-    bad, _ = step_pass(0.0, False, x, v, w, f, t, f_ext, zero, zero, x, radius, immobile, pi, pj, sx, sy, bounds, p, g,
-                       norm, load, load_next, owner_end, halo_f, halo_t, chunk_acc, chunk_max, overlap_limit)
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t, owner_end,
+                halo_f, halo_t, chunk_acc, overlap_limit)
     _collect(chunk_acc, acc, 0.0)
-    return bad
+    zero = np.zeros(v.shape[0])
+    return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t)
 
 
 @njit(cache=True)
@@ -340,17 +318,21 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
         if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        more = s < nsteps - 1
-        bad, disp2 = step_pass(dt, more, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, radius, immobile, pi, pj, sx, sy,
-                               bounds, p, g, norm, load, load_next, owner_end, halo_f, halo_t, chunk_acc, chunk_max,
-                               overlap_limit)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t,
+                    owner_end, halo_f, halo_t, chunk_acc, overlap_limit)
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
-        if bad > 0:
-            return s, UNSTABLE_NONFINITE
-        if more and (force_rebuild or disp2 > limit2):
-            return s + 1, NEEDS_REBUILD
+        if s == nsteps - 1:
+            if finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t) > 0:
+                return s, UNSTABLE_NONFINITE
+        else:
+            bad, disp2 = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next,
+                                           owner_end, halo_f, halo_t, chunk_max)
+            if bad > 0:
+                return s, UNSTABLE_NONFINITE
+            if force_rebuild or disp2 > limit2:
+                return s + 1, NEEDS_REBUILD
     return nsteps, OK
 
 
