@@ -682,7 +682,8 @@ def scaling_child(args) -> None:
     adem.Simulation(small, material=material, dt=DT, threads=args.threads).run(20)
     del small
     t0 = time.perf_counter()
-    state, info = build_slab(width=args.scaling_child, seed=args.seed, material=material, builder=args.builder)
+    state, info = build_slab(width=args.scaling_child, length=args.scaling_length, seed=args.seed, material=material,
+                             builder=args.builder)
     build_s = time.perf_counter() - t0
     if args.order == "sorted":
         state = sort_spatially(state, 2.0 * material.radius)
@@ -706,7 +707,8 @@ def scaling_child(args) -> None:
     peak = _status_kb("VmHWM")
     rss1 = _status_kb("VmRSS")
     best = min(runs, key=lambda r: r["seconds"])
-    out = {"width_R": args.scaling_child, "atoms": n, "n_mobile": info["n_mobile"], "n_wall": info["n_wall"],
+    out = {"width_R": args.scaling_child, "length_R": args.scaling_length, "atoms": n, "n_mobile": info["n_mobile"],
+           "n_wall": info["n_wall"],
            "build_seconds": build_s, "builder": info["builder"], "fallback": info["fallback"], "steps": steps,
            "threads": args.threads, "order": "sorted" if args.order == "sorted" else "as built",
            "seconds": best["seconds"], "grain_steps_per_s": n * steps / best["seconds"],
@@ -721,17 +723,21 @@ def scaling_child(args) -> None:
 def scaling(args) -> None:
     outdir = Path(args.out)
     outdir.mkdir(parents=True, exist_ok=True)
-    widths = [float(w) for w in args.widths.split(",")]
+    if args.lengths:  # grow the slab along z at the reference cross-section
+        sizes = [(WIDTH, float(length)) for length in args.lengths.split(",")]
+    else:
+        sizes = [(float(w), LENGTH) for w in args.widths.split(",")]
     orders = {"both": ["as-built", "sorted"], "as-built": ["as-built"], "sorted": ["sorted"]}[args.order]
     rows = []
-    for w in widths:
+    for w, length in sizes:
         for order in orders:
-            cmd = [sys.executable, str(Path(__file__).resolve()), "--scaling-child", str(w), "--threads",
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--scaling-child", str(w), "--scaling-length",
+                   str(length), "--threads",
                    str(args.threads), "--steps", str(args.steps), "--seed", str(args.seed), "--order", order,
                    "--builder", args.builder, "--scaling-budget", str(args.scaling_budget), "--repeat",
                    str(args.repeat), "--min-scaling-steps", str(args.min_scaling_steps),
                    "--wait-quiet", str(args.wait_quiet)]
-            log(f"width {w:g} R, {order}: {' '.join(cmd[1:])}")
+            log(f"width {w:g} R, length {length:g} R, {order}: {' '.join(cmd[1:])}")
             proc = subprocess.run(cmd, capture_output=True, text=True)
             line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("SCALING_RESULT ")), None)
             if line is None:
@@ -746,11 +752,11 @@ def scaling(args) -> None:
                 f"{'n/a' if mem is None else f'{mem:.0f}'} B/grain (build {r['build_seconds']:.1f} s)")
     print()
     print(f"Scaling (adem only, {args.threads} thread(s), best of {args.repeat}; atoms = mobile + wall; memory per atom)")
-    print(f"{'width':>7}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}{'grain-steps/s':>15}"
+    print(f"{'width':>7}{'length':>8}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}{'grain-steps/s':>15}"
           f"{'CPU use':>9}{'arrays B/grain':>16}{'RSS Δ B/grain':>15}{'peak RSS Δ B/grain':>20}")
     for r in rows:
         mem = r["peak_rss_delta_bytes_per_grain"]
-        print(f"{r['width_R']:>6g}R{r['atoms']:>10d}{r['steps']:>7d} | {r['order']:>9}"
+        print(f"{r['width_R']:>6g}R{r['length_R']:>7g}R{r['atoms']:>10d}{r['steps']:>7d} | {r['order']:>9}"
               f"{r['ns_per_grain_step']:>15.1f}{r['grain_steps_per_s']:>15.3e}{r['cpu_use_percent']:>8.0f}%"
               f"{r['array_bytes_per_grain']:>16.0f}{r['rss_delta_after_run_bytes_per_grain']:>15.0f}"
               f"{'n/a' if mem is None else f'{mem:.0f}':>20}")
@@ -761,7 +767,7 @@ def scaling(args) -> None:
     if any(r["fallback"] for r in rows):
         print("  configurations: FALLBACK slabs from benchmarks/_slab.py, not adem.build")
     out = {"mode": "scaling", "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": machine_info(args.threads),
-           "length_R": LENGTH, "filling": FILLING, "rows": rows, "command": " ".join([sys.executable] + sys.argv)}
+           "filling": FILLING, "rows": rows, "command": " ".join([sys.executable] + sys.argv)}
     path = outdir / "scaling.json"
     path.write_text(json.dumps(out, indent=2, default=str))
     log(f"wrote {path}")
@@ -778,6 +784,9 @@ def main(argv=None) -> None:
     ap.add_argument("--scaling", action="store_true", help="adem per-grain-step cost and memory for N = 1e4..1e6")
     ap.add_argument("--widths", default=",".join(map(str, DEFAULT_WIDTHS)),
                     help="slab widths in R for --scaling (default %(default)s; length 250R, φ 0.2)")
+    ap.add_argument("--lengths", default=None,
+                    help="slab lengths in R for --scaling at the reference width 50R, instead of --widths "
+                         "(e.g. 80,250,1000,3000,8000)")
     ap.add_argument("--scaling-budget", type=float, default=1e8,
                     help="grain-steps per size in --scaling (steps = budget/N, clipped; default %(default)g)")
     ap.add_argument("--min-scaling-steps", type=int, default=50)
@@ -801,6 +810,7 @@ def main(argv=None) -> None:
                     help="skip the untimed peer runs that count their contacts over the run")
     ap.add_argument("--out", default=str(HERE / "out"), help="output folder (default benchmarks/out)")
     ap.add_argument("--scaling-child", type=float, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--scaling-length", type=float, default=LENGTH, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if not 1 <= args.threads <= numba.config.NUMBA_NUM_THREADS:
         ap.error(f"--threads must be in 1..{numba.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS)")
