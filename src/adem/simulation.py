@@ -425,7 +425,8 @@ class Simulation:
         self._pairs = tuple(np.ascontiguousarray(ck[k]) for k in ("pair_i", "pair_j", "shift_x", "shift_y"))
         self._chunk_pairs()
         self._start_loads()
-        self._g.load = np.ascontiguousarray(ck["stability_load"])
+        if "stability_load" in ck:  # files written before the limited friction recompute them
+            self._g.load = np.ascontiguousarray(ck["stability_load"])
         self._memory = np.ascontiguousarray(ck["pair_memory"])
         self.step = ck["step"]
         self.rebuilds = ck["rebuilds"]
