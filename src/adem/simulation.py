@@ -180,11 +180,8 @@ class Simulation:
         engine updates them at every force evaluation), for the limited friction."""
         g = self._g
         g.norm = math.sqrt(self.dt) * contact.grain_damping_norm(g.inv_m, g.inv_i, g.radii, *self.params[5:8])
-        pi, pj, sx, sy = self._pairs
-        d = g.x[pj] - g.x[pi]
-        d[:, 0] += sx
-        d[:, 1] += sy
-        touching = np.einsum("ij,ij->i", d, d) < (g.radii[pi] + g.radii[pj]) ** 2
+        pi, pj = self._pairs[:2]
+        touching = self._pair_overlaps() > 0.0
         g.load = contact.stability_loads(g.norm, pi[touching], pj[touching])
         g.load_next = np.zeros(len(g.x))
 
@@ -212,13 +209,19 @@ class Simulation:
             raise ValueError(f"dt = {self.dt:.3g} s is too large: a bond at δ_eq oscillates at ω = {omega:.3g} rad/s "
                              f"(period {2 * math.pi / omega:.3g} s); dt must be below {MAX_DT_OMEGA / omega:.3g} s")
 
-    def _check_initial_overlaps(self, fraction: float) -> None:
+    def _pair_overlaps(self) -> np.ndarray:
+        """δ = R_i + R_j − |x_j − x_i| (minimum image) of every listed pair [m] (NumPy)."""
         g = self._g
         pi, pj, sx, sy = self._pairs
         d = g.x[pj] - g.x[pi]
         d[:, 0] += sx
         d[:, 1] += sy
-        overlap = g.radii[pi] + g.radii[pj] - np.linalg.norm(d, axis=1)
+        return g.radii[pi] + g.radii[pj] - np.linalg.norm(d, axis=1)
+
+    def _check_initial_overlaps(self, fraction: float) -> None:
+        g = self._g
+        pi, pj = self._pairs[:2]
+        overlap = self._pair_overlaps()
         ratio = overlap / np.minimum(g.radii[pi], g.radii[pj])
         if len(ratio) and ratio.max() > fraction:
             k = int(np.argmax(ratio))
