@@ -72,6 +72,24 @@ def test_analyze_recomputes_the_same_results(finished_run):
     assert again["filling_final"] == results["filling_final"]
 
 
+def test_a_run_cut_off_before_its_analysis_is_finished_by_resume(finished_run, tmp_path):
+    """The status says "finished" only once results.json is written; a run killed between
+    the end of its simulation and its analysis ("analysing") is analysed by resume."""
+    import shutil
+
+    run_dir, results = finished_run
+    cut = str(tmp_path / "cut")
+    shutil.copytree(run_dir, cut)
+    status = rundir.read_json(os.path.join(cut, "status.json"))
+    assert status["state"] == "finished"
+    rundir.write_json(os.path.join(cut, "status.json"), {**status, "state": "analysing"})
+    os.remove(os.path.join(cut, "results.json"))
+    again = impact.resume_run(cut, progress=False)
+    assert again["filling_final"] == results["filling_final"] and again["steps"] == results["steps"]
+    assert os.path.exists(os.path.join(cut, "results.json"))
+    assert rundir.read_json(os.path.join(cut, "status.json"))["state"] == "finished"
+
+
 def test_existing_run_folder_is_not_overwritten_without_force(finished_run, tmp_path):
     run_dir, _ = finished_run
     before = open(os.path.join(run_dir, "results.json")).read()

@@ -175,11 +175,8 @@ def test_killed_study_resumes_only_the_unfinished_points(reference, tmp_path):
     def states():
         return {n: study._status(os.path.join(out, "runs", n)).get("state") for n in NAMES}
 
-    def analysed():
-        return any(os.path.exists(os.path.join(out, "runs", n, "results.json")) for n in NAMES)
-
     deadline = time.monotonic() + 180
-    while not analysed():
+    while "finished" not in states().values():
         assert proc.poll() is None and time.monotonic() < deadline, "no point finished"
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
@@ -193,10 +190,7 @@ def test_killed_study_resumes_only_the_unfinished_points(reference, tmp_path):
     else:
         os.killpg(proc.pid, signal.SIGKILL)
     at_kill = states()
-    # finished as the study counts it: results.json written too (a kill between the run's
-    # "finished" status and its analysis leaves a point that the study reruns)
-    finished = [n for n, s in at_kill.items()
-                if s == "finished" and os.path.exists(os.path.join(out, "runs", n, "results.json"))]
+    finished = [n for n, s in at_kill.items() if s == "finished"]  # "finished": results.json is written
     running = [n for n, s in at_kill.items() if s == "running"]
     assert finished and len(finished) < len(NAMES)
     mtimes = {n: os.stat(os.path.join(out, "runs", n, "results.json")).st_mtime_ns for n in finished}

@@ -178,9 +178,9 @@ def resume_run(run_dir: str, progress: bool = True) -> dict:
     """Continue a run from its newest usable checkpoint (bitwise as if never stopped)."""
     config = load_config(os.path.join(run_dir, "config.toml"))
     status_path = os.path.join(run_dir, "status.json")
-    if os.path.exists(status_path) and rundir.read_json(status_path).get("state") == "finished":
+    if os.path.exists(status_path) and rundir.read_json(status_path).get("state") in ("analysing", "finished"):
         _log(run_dir, "resume: the run had already finished; re-analysing")
-        return analyze_run(run_dir)
+        return _analyse_and_finish(run_dir)
     sim = _latest_checkpoint(run_dir)
     _log(run_dir, f"resuming from step {sim.step}")
     rundir.truncate_timeseries(os.path.join(run_dir, "timeseries.csv"), sim.step)
@@ -228,12 +228,12 @@ def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh:
     rundir.write_frame(frames, sim.step, sim.time, sim.state)
     sim.save(os.path.join(run_dir, "final.h5"))
     settled = is_settled(observe(sim, config), e_impact, config)
-    rundir.write_json(status_path, {
-        "state": "finished", "step": sim.step, "time": sim.time, "settled": settled,
-        "wall_clock_seconds": wall_clock,
-        "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None})
+    status = {"state": "analysing", "step": sim.step, "time": sim.time, "settled": settled,
+              "wall_clock_seconds": wall_clock,
+              "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None}
+    rundir.write_json(status_path, status)
     _log(run_dir, f"finished at step {sim.step} (t = {sim.time:.4e} s, settled: {settled})")
-    results = analyze_run(run_dir)
+    results = _analyse_and_finish(run_dir)
     if results.get("kinetic_plateau"):
         _log(run_dir, "WARNING: the kinetic energy stopped decaying at "
                       f"{results['energy']['final_kinetic_fraction']:.3e} of the impact energy: the body does not "
@@ -299,6 +299,15 @@ def measure(initial: State, final: State, series: dict, config: dict) -> dict:
         out["kinetic_plateau"] = None if rest is None else rest.plateau
         out["kinetic_decay_last_window_decades"] = None if rest is None else rest.decades
     return out
+
+
+def _analyse_and_finish(run_dir: str) -> dict:
+    """Analyse a run whose simulation has ended, then mark it "finished": a run counts as
+    finished only once its results.json is written."""
+    results = analyze_run(run_dir)
+    status_path = os.path.join(run_dir, "status.json")
+    rundir.write_json(status_path, {**rundir.read_json(status_path), "state": "finished"})
+    return results
 
 
 def analyze_run(run_dir: str, plots: bool = True) -> dict:

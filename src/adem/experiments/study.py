@@ -267,16 +267,18 @@ def load_study(path) -> Study:
 
 # ----------------------------------------------------------------------------- one point (a Dask task)
 def run_point(config_path: str, run_dir: str) -> dict:
-    """Run one point in ``run_dir``: continue it from its newest checkpoint if the folder holds
-    an interrupted run ("running"), otherwise start it afresh from ``config_path``.  Runs on a
-    Dask worker (so a task that Dask reschedules after a worker died continues the run);
+    """Run one point in ``run_dir``: continue it if the folder holds an interrupted run (from
+    its newest checkpoint if "running", with its analysis if "analysing"), otherwise start
+    it afresh from ``config_path``.  Runs on a Dask worker (so a task that Dask reschedules
+    after a worker died continues the run);
     returns a small summary and never raises for a failure of the run itself."""
     from .impact import resume_run, start_run
 
     t0 = time.perf_counter()
     try:
-        interrupted = (_status(run_dir).get("state") == "running"
-                       and bool(glob.glob(os.path.join(run_dir, "checkpoints", "step_*.h5"))))
+        state = _status(run_dir).get("state")
+        interrupted = state == "analysing" or (state == "running" and bool(
+            glob.glob(os.path.join(run_dir, "checkpoints", "step_*.h5"))))
         results = None
         if interrupted:
             try:
@@ -418,7 +420,7 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
             fail(point.name, f"ConfigError: {exc}")
             log(f"failed {point.name}: ConfigError: {exc}")
             continue
-        if finished or state == "running":
+        if finished or state in ("running", "analysing"):
             mismatch = _config_mismatch(run_dir, config)
             if mismatch:
                 fail(point.name, f"{run_dir} holds a run of another configuration ({mismatch}); delete it or "
@@ -430,9 +432,9 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
             skipped.append(point.name)
             log(f"skip {point.name} (finished)", echo=False)
             continue
-        if failed_before and state != "running" and os.path.isdir(run_dir):
+        if failed_before and state not in ("running", "analysing") and os.path.isdir(run_dir):
             shutil.rmtree(run_dir)            # a retry starts afresh, unless the run was cut off (worker died)
-        verb = "retry" if failed_before else "resume" if state == "running" else "run"
+        verb = "retry" if failed_before else "resume" if state in ("running", "analysing") else "run"
         config_path = os.path.join(points_dir, f"{point.name}.toml")
         rundir.atomic_write_text(config_path, f"# study {study.path}, point {point.name}\n" + dump_toml(config))
         todo.append((point, config_path, run_dir, verb))
