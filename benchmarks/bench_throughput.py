@@ -752,8 +752,8 @@ def scaling(args) -> None:
                 f"{'n/a' if mem is None else f'{mem:.0f}'} B/grain (build {r['build_seconds']:.1f} s)")
     print()
     print(f"Scaling (adem only, {args.threads} thread(s), best of {args.repeat}; atoms = mobile + wall; memory per atom)")
-    print(f"{'width':>7}{'length':>8}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}{'grain-steps/s':>15}"
-          f"{'CPU use':>9}{'arrays B/grain':>16}{'RSS Δ B/grain':>15}{'peak RSS Δ B/grain':>20}")
+    print(f"{'width':>7}{'length':>8}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}"
+          f"{'grain-steps/s':>15}{'CPU use':>9}{'arrays B/grain':>16}{'RSS Δ B/grain':>15}{'peak RSS Δ B/grain':>20}")
     for r in rows:
         mem = r["peak_rss_delta_bytes_per_grain"]
         print(f"{r['width_R']:>6g}R{r['length_R']:>7g}R{r['atoms']:>10d}{r['steps']:>7d} | {r['order']:>9}"

@@ -237,7 +237,8 @@ def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh:
     if results.get("kinetic_plateau"):
         _log(run_dir, "WARNING: the kinetic energy stopped decaying at "
                       f"{results['energy']['final_kinetic_fraction']:.3e} of the impact energy: the body does not "
-                      "come to rest (see model.md §3 on the explicit viscous friction, which run.friction = 'limited' avoids)")
+                      "come to rest (see model.md §3 on the explicit viscous friction, which "
+                      "run.friction = 'limited' avoids)")
     return results
 
 

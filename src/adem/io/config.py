@@ -89,7 +89,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "gap": Key((int, float), 0.01, check=_non_negative, doc="initial gap above the wall, in grain radii"),
     },
     "run": {
-        "dt": Key((int, float), 2.5e-11, check=_positive, doc="s (25 ps: converged with the limited friction, see README)"),
+        "dt": Key((int, float), 2.5e-11, check=_positive,
+                  doc="s (25 ps: converged with the limited friction, see README)"),
         "max_time": Key((int, float), 1e-3, check=_positive, doc="s, a cap on simulated time"),
         "stop_when_settled": Key(bool, True, doc="stop once the wave has passed and the body is at rest"),
         "settle_energy_fraction": Key((int, float), 1e-3, check=_positive,
