@@ -252,15 +252,28 @@ def _cuboctahedron(radius_ratio=1.0):
     return adem.State(positions, np.full(13, R * radius_ratio), adem.Box(40 * R, 40 * R))
 
 
+def _polydisperse_star():
+    """A grain of radius R bonded at δ_eq to six partners of radii 0.15R … R along ±x, ±y,
+    ±z (the partners do not touch each other): unequal partners couple sliding and
+    rolling, the case the explicit update handles worst."""
+    radii = np.array([1.0, 0.15, 0.3, 0.45, 0.6, 0.8, 1.0]) * R
+    dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
+    positions = [np.zeros(3)]
+    for r, u in zip(radii[1:], dirs):
+        positions.append((R + r - equilibrium_overlap_brentq(SILICA, R, r)) * u)
+    return adem.State(np.array(positions) + 10 * R, radii, adem.Box(40 * R, 40 * R))
+
+
 def _loads_of(state, dt):
     sim = adem.Simulation(state.copy(), dt=dt, threads=1)
     return sim._g.load[np.argsort(sim._g.order)]
 
 
-def test_limited_damping_keeps_the_viscous_rate_below_the_bound_where_explicit_exceeds_two():
+@pytest.mark.parametrize("cluster", [_cuboctahedron, _polydisperse_star])
+def test_limited_damping_keeps_the_viscous_rate_below_the_bound_where_explicit_exceeds_two(cluster):
     """The block-Gershgorin bound behind contact.stability_loads, checked against the
-    eigenvalues of the assembled damping matrix of a dense cluster."""
-    state = _cuboctahedron()
+    eigenvalues of the assembled damping matrix of a dense or a polydisperse cluster."""
+    state = cluster()
     loads = _loads_of(state, DT)
     explicit = _viscous_rate(state, loads, DT, None)
     limited = _viscous_rate(state, loads, DT, STABILITY_BOUND)
@@ -317,11 +330,13 @@ def test_limited_friction_keeps_a_pair_with_a_small_partner_at_rest(ratio):
     assert limited.observables()["kinetic"] < 1e-36
 
 
-def test_limited_friction_damps_a_spinning_dense_cluster_that_explicit_heats():
-    """Random spins with no net angular momentum (no rigid rotation to keep)."""
-    state = _cuboctahedron()
-    spins = np.random.default_rng(2).normal(scale=1e3, size=(13, 3))
-    state.angular_velocities[:] = spins - spins.mean(axis=0)
+@pytest.mark.parametrize("cluster", [_cuboctahedron, _polydisperse_star])
+def test_limited_friction_damps_a_spinning_cluster_that_explicit_heats(cluster):
+    """Random spins with no net angular momentum Σ I ω (no rigid rotation to keep)."""
+    state = cluster()
+    spins = np.random.default_rng(2).normal(scale=1e3, size=(len(state), 3))
+    inertia = state.moments_of_inertia[:, None]
+    state.angular_velocities[:] = spins - (inertia * spins).sum(axis=0) / inertia.sum()
     results = {}
     for friction in ("explicit", "limited"):
         sim = adem.Simulation(state.copy(), dt=DT, threads=1, friction=friction)
