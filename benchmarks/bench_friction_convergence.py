@@ -9,6 +9,7 @@ times.  The damping constants are fixed physical inputs (Material.damping_time_s
 50 ps), so only the numerics change with Δt.  About 50 min on one core.
 
     .venv/bin/python benchmarks/bench_friction_convergence.py [--time 1e-4] [--length 80] [--width 12]
+    .venv/bin/python benchmarks/bench_friction_convergence.py --cases explicit:12.5:1,limited:25:1
 """
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ def one_run(length, width, seed, velocity, dt, friction, sim_time, observe_every
 
 def arrival_difference(run, ref):
     """Largest and mean relative difference of the times at which the wave front first
-    reached each slice, against ``ref`` (the times are sampled every 1 µs)."""
+    reached each slice, against ``ref`` (to the sampling interval, --observe)."""
     def arrivals(r):
         t, f = np.array(r["front_times"]), np.array(r["fronts"])
         return {z: t[np.argmax(f >= z)] for z in np.unique(f[np.isfinite(f)])}
@@ -66,22 +67,29 @@ def main(argv=None):
     p.add_argument("--length", type=float, default=80)
     p.add_argument("--width", type=float, default=12)
     p.add_argument("--velocity", type=float, default=0.3)
+    p.add_argument("--observe", type=float, default=2e-7, help="time between wave-front samples [s]")
+    p.add_argument("--cases", default=None,
+                   help="only these runs, e.g. 'explicit:12.5:1,limited:25:1' (update:Δt in ps:seed); "
+                        "the first is the reference")
     p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out", "friction_convergence.json"))
     a = p.parse_args(argv)
     runs = []
     cases = [("explicit", dt, 1) for dt in (1.25e-11, 2.5e-11)]
     cases += [("limited", dt, 1) for dt in (5e-11, 4e-11, 3.333e-11, 3e-11, 2.5e-11, 1.25e-11)]
     cases += [("limited", 2.5e-11, s) for s in (2, 3)]
+    if a.cases:
+        cases = [(f, float(ps) * 1e-12, int(seed)) for f, ps, seed in (c.split(":") for c in a.cases.split(","))]
     keys = ("length_ratio", "filling_final", "phi_wall", "slope_a")
     for friction, dt, seed in cases:
-        r = one_run(a.length, a.width, seed, a.velocity, dt, friction, a.time)
+        r = one_run(a.length, a.width, seed, a.velocity, dt, friction, a.time, a.observe)
         runs.append(r)
         ref = runs[0]
         dev = "  ".join(f"{k}{100 * (r[k] / ref[k] - 1):+.2f}%" for k in keys)
         print(f"{friction:8s} dt={dt * 1e12:5.1f} ps seed={seed}  Z/Z0={r['length_ratio']:.5f}  "
               f"<phi>={r['filling_final']:.5f}  phi(0)={r['phi_wall']:.4f}  a={r['slope_a']:.3e}  "
               f"K/E0={r['kinetic_fraction']:.2e}  plateau={r['kinetic_plateau']}  ({r['wall_seconds']:.0f} s)\n"
-              f"    vs explicit 12.5 ps seed 1: {dev}  front arrival times: {arrival_difference(r, ref)}",
+              f"    vs {ref['friction']} {ref['dt'] * 1e12:.1f} ps seed {ref['seed']}: {dev}  "
+              f"front arrival times: {arrival_difference(r, ref)}",
               flush=True)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as fh:
