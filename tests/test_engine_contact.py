@@ -248,7 +248,7 @@ def test_compiled_kernels_use_the_present_source_of_the_contact_law():
     rng = np.random.default_rng(5)
     names = list(inspect.signature(contact.pair_interaction).parameters)
     assert names == ["dx", "dy", "dz", "ri", "rj", "vix", "viy", "viz", "vjx", "vjy", "vjz",
-                     "wix", "wiy", "wiz", "wjx", "wjy", "wjz", "p", "g", "k", "load_i", "load_j"]
+                     "wix", "wiy", "wiz", "wjx", "wjy", "wjz", "p", "memory", "load_i", "load_j"]
     for _ in range(3):
         v = rng.normal(size=(2, 3)) * 0.5
         w = rng.normal(size=(2, 3)) * 3e5
@@ -257,7 +257,7 @@ def test_compiled_kernels_use_the_present_source_of_the_contact_law():
         sim = adem.Simulation(state, dt=DT, threads=1, friction="explicit")
         d = state.positions[1] - state.positions[0]
         args = [*d, *state.radii, *v[0], *v[1], *w[0], *w[1], sim.params]
-        args += [np.zeros((1, contact.N_MEMORY)), 0, 0.0, 0.0]  # fresh memory; explicit friction
+        args += [(0.0,) * contact.N_MEMORY, 0.0, 0.0]  # fresh memory; explicit friction
         out = contact.pair_interaction(*args)
         scale_f = np.abs(out[0:3]).max()
         np.testing.assert_allclose(sim.forces[0], out[0:3], rtol=0, atol=1e-12 * scale_f)

@@ -120,6 +120,8 @@ class Simulation:
         n = len(self.state)
         self.n_chunks = self.threads if _checkpoint is None else _checkpoint["n_chunks"]
         self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
+        self._scratch = np.zeros((cpu.N_SCRATCH, self.n_chunks * cpu.BLOCK))
+        self._cur = np.zeros(1, dtype=np.int64)  # which set of self._memory holds the last evaluation
         self._chunk_max = np.zeros(self.n_chunks)
         self._observers: list[_Observer] = []
         if _checkpoint is None:
@@ -166,13 +168,14 @@ class Simulation:
         g = self._g
         box = self.state.box
         if close:
-            cpu.close_pairs(g.x, g.v, g.w, g.radii, *self._pairs, self.params, self._memory, self._acc, self.dt)
+            cpu.close_pairs(g.x, g.v, g.w, g.radii, *self._pairs, self.params, self._memory[self._cur[0]], self._acc,
+                            self.dt)
         neighbors.wrap_positions(g.x, g.images, box.lx, box.ly)
         g.permute(neighbors.spatial_order(g.x, g.radii, box.lx, box.ly, self.skin))
         self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
         self._x_ref = g.x.copy()
         self._chunk_pairs()
-        self._memory = np.zeros((len(self._pairs[0]), contact.N_MEMORY), dtype=contact.MEMORY_DTYPE)
+        self._memory = cpu.memory_rows(len(self._pairs[0]))
         self.rebuilds += 1
 
     def _start_loads(self) -> None:
@@ -234,8 +237,8 @@ class Simulation:
         g = self._g
         self._set_threads()
         bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
-                                  self._bounds, self.params, self._memory, g.norm, g.load, g.load_next,
-                                  self._owner_end, self._halo_f, self._halo_t, self._chunk_acc, self._acc,
+                                  self._bounds, self.params, self._memory, self._cur, g.norm, g.load, g.load_next,
+                                  self._owner_end, self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._acc,
                                   self.max_overlap)
         g.pull(self.state, self.forces, self.torques)
         if bad:
@@ -306,8 +309,8 @@ class Simulation:
             completed, status = cpu.advance(
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
                 g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
-                self.params, self._memory, g.norm, g.load, g.load_next, self._owner_end, self._halo_f,
-                self._halo_t, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
+                self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end, self._halo_f,
+                self._halo_t, self._scratch, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:
@@ -327,7 +330,7 @@ class Simulation:
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
                     chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t), memory=self._memory.copy(),
-                    step=self.step)
+                    cur=self._cur.copy(), step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
         self._g = snap["grains"]
@@ -335,6 +338,7 @@ class Simulation:
         self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
         self._bounds, self._owner_end, self._halo_f, self._halo_t = snap["chunks"]
         self._memory = snap["memory"]
+        self._cur[:] = snap["cur"]
         self.step = snap["step"]
         self._g.pull(self.state, self.forces, self.torques)
         self._halo_f[:] = 0.0
@@ -373,7 +377,8 @@ class Simulation:
                 h.create_dataset(f"state/{name}", data=arr)
             for name, arr in (("forces", self.forces), ("torques", self.torques),
                               ("external_force", self.external_force), ("acc", self._acc),
-                              ("x_ref", self._x_ref), ("order", self._g.order), ("pair_memory", self._memory),
+                              ("x_ref", self._x_ref), ("order", self._g.order),
+                              ("pair_memory", self._memory[self._cur[0]].T),
                               ("stability_load", self._g.load)):
                 h.create_dataset(f"sim/{name}", data=arr)
             for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), self._pairs):
@@ -430,7 +435,9 @@ class Simulation:
         self._start_loads()
         if "stability_load" in ck:  # files written before the limited friction recompute them
             self._g.load = np.ascontiguousarray(ck["stability_load"])
-        self._memory = np.ascontiguousarray(ck["pair_memory"])
+        self._memory = cpu.memory_rows(len(self._pairs[0]))
+        self._memory[0] = ck["pair_memory"].T  # saved as (pairs, N_MEMORY)
+        self._cur[0] = 0
         self.step = ck["step"]
         self.rebuilds = ck["rebuilds"]
 

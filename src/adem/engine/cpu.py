@@ -55,8 +55,8 @@ _drop_stale_cache()
 for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
               "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion",
               "damping_scale"):
-    setattr(contact, _name, njit(cache=True, inline="always")(getattr(contact, _name)))
-_pair = njit(cache=True, inline="always")(contact.pair_interaction)
+    setattr(contact, _name, njit(cache=True, inline="always", error_model="numpy")(getattr(contact, _name)))
+_pair = njit(cache=True, inline="always", error_model="numpy")(contact.pair_interaction)
 _closing = njit(cache=True, inline="always")(contact.closing_power)
 
 # status codes returned by advance()
@@ -107,20 +107,49 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max):
     return chunk_max.max()
 
 
-@njit(cache=True, parallel=True)
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t,
-                owner_end, halo_f, halo_t, chunk_acc, overlap_limit):
+# Pairs per block of pair_forces: the contact law runs over a block at a time into the
+# per-chunk scratch (SIMD code), whose results are then added into the grains.
+BLOCK = 128
+N_SCRATCH = 16  # the 16 floats pair_interaction returns
+
+
+def memory_rows(n_pairs: int) -> np.ndarray:
+    """Fresh pair memory for ``n_pairs`` pairs: two sets (the last evaluation's and the one
+    being written) of contact.N_MEMORY rows; see pair_forces."""
+    return np.zeros((2, contact.N_MEMORY, n_pairs), dtype=contact.MEMORY_DTYPE)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur, norm, load, load_next, f, t,
+                owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
     largest δ − overlap_limit · min(R_i, R_j), positive when exceeded).  Each contact also
     adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the
-    per-grain pass makes the stability loads of the next evaluation."""
+    per-grain pass makes the stability loads of the next evaluation.
+
+    The pair memory of the last evaluation is read from memory[cur] and the new one written
+    to memory[1 − cur] (the caller flips ``cur``).  Every row is handed to the loop as an
+    array of its own, and no array is sliced inside it: Numba then compiles the loop with
+    its arrays marked as not aliased, and the contact law over a block runs as SIMD code.
+    ``scratch`` (N_SCRATCH, chunks · BLOCK) holds a block's results until they are added
+    into the grains, in pair order (so the sums are bitwise those of a scalar loop).
+    """
     nch = bounds.shape[0] - 1
+    # the law's parameters as a tuple of floats (an array handed to it would count as an alias)
+    q = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
+    wall = immobile.view(np.uint8)  # (an element of a bool array would count as an alias too)
+    old = memory[cur]
+    new = memory[1 - cur]
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = old[0], old[1], old[2], old[3], old[4], old[5], old[6], old[7], old[8]
+    n0, n1, n2, n3, n4, n5, n6, n7, n8 = new[0], new[1], new[2], new[3], new[4], new[5], new[6], new[7], new[8]
+    s0, s1, s2, s3, s4, s5, s6, s7 = (scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5],
+                                      scratch[6], scratch[7])
+    s8, s9, s10, s11, s12, s13, s14, s15 = (scratch[8], scratch[9], scratch[10], scratch[11], scratch[12],
+                                            scratch[13], scratch[14], scratch[15])
     for c in prange(nch):
         end = owner_end[c]
-        hf = halo_f[c]
-        ht = halo_t[c]
         e_el = 0.0
         e_ad = 0.0
         p_n = 0.0
@@ -133,73 +162,106 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, l
         n_contact = 0
         ov_max = 0.0
         excess_max = -np.inf
-        for k in range(bounds[c], bounds[c + 1]):
-            i = pi[k]
-            j = pj[k]
-            dx = x[j, 0] + sx[k] - x[i, 0]
-            dy = x[j, 1] + sy[k] - x[i, 1]
-            dz = x[j, 2] - x[i, 2]
-            ri = radius[i]
-            rj = radius[j]
-            rs = ri + rj
-            if g[k, 8] == 0.0 and dx * dx + dy * dy + dz * dz >= rs * rs:
-                continue
-            (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
-             el, ad, pw_n, pw_s, pw_r, pw_w, delta) = _pair(
-                dx, dy, dz, ri, rj, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k, load[i], load[j])
-            p_n += pw_n
-            p_s += pw_s
-            p_r += pw_r
-            p_w += pw_w
-            if delta == 0.0:
-                continue
-            f[i, 0] += fx
-            f[i, 1] += fy
-            f[i, 2] += fz
-            t[i, 0] += tix
-            t[i, 1] += tiy
-            t[i, 2] += tiz
-            weight = norm[i] + norm[j]
-            load_next[i] += weight
-            if j < end:  # j is this chunk's: write it directly, else into the halo
-                fj, tj, o = f, t, j
-                load_next[j] += weight
-            else:
-                fj, tj, o = hf, ht, j - end
-                hf[o, 3] += weight
-            fj[o, 0] -= fx
-            fj[o, 1] -= fy
-            fj[o, 2] -= fz
-            tj[o, 0] += tjx
-            tj[o, 1] += tjy
-            tj[o, 2] += tjz
-            if immobile[i]:
-                wfx += fx
-                wfy += fy
-                wfz += fz
-            elif immobile[j]:
-                wfx -= fx
-                wfy -= fy
-                wfz -= fz
-            e_el += el
-            e_ad += ad
-            n_contact += 1
-            ov_max = max(ov_max, delta)
-            excess_max = max(excess_max, delta - overlap_limit * min(ri, rj))
-        a = chunk_acc[c]
-        a[0] = p_n
-        a[1] = p_s
-        a[2] = p_r
-        a[3] = p_w
-        a[4] = e_el
-        a[5] = e_ad
-        a[6] = wfx
-        a[7] = wfy
-        a[8] = wfz
-        a[9] = n_contact
-        a[10] = ov_max
-        a[11] = excess_max
+        for k0 in range(bounds[c], bounds[c + 1], BLOCK):
+            k1 = min(k0 + BLOCK, bounds[c + 1])
+            base = c * BLOCK - k0
+            for k in range(k0, k1):  # the contact law, SIMD
+                i = pi[k]
+                j = pj[k]
+                r = _pair(x[j, 0] + sx[k] - x[i, 0], x[j, 1] + sy[k] - x[i, 1], x[j, 2] - x[i, 2],
+                             radius[i], radius[j], v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
+                             w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], q,
+                             (m0[k], m1[k], m2[k], m3[k], m4[k], m5[k], m6[k], m7[k], m8[k]), load[i], load[j])
+                o = base + k
+                s0[o] = r[0]
+                s1[o] = r[1]
+                s2[o] = r[2]
+                s3[o] = r[3]
+                s4[o] = r[4]
+                s5[o] = r[5]
+                s6[o] = r[6]
+                s7[o] = r[7]
+                s8[o] = r[8]
+                s9[o] = r[9]
+                s10[o] = r[10]
+                s11[o] = r[11]
+                s12[o] = r[12]
+                s13[o] = r[13]
+                s14[o] = r[14]
+                s15[o] = r[15]
+                n0[k] = r[16]
+                n1[k] = r[17]
+                n2[k] = r[18]
+                n3[k] = r[19]
+                n4[k] = r[20]
+                n5[k] = r[21]
+                n6[k] = r[22]
+                n7[k] = r[23]
+                n8[k] = r[24]
+            for k in range(k0, k1):  # into the grains, in pair order
+                o = base + k
+                p_n += s11[o]
+                p_s += s12[o]
+                p_r += s13[o]
+                p_w += s14[o]
+                delta = s15[o]
+                if delta == 0.0:
+                    continue
+                i = pi[k]
+                j = pj[k]
+                fx = s0[o]
+                fy = s1[o]
+                fz = s2[o]
+                f[i, 0] += fx
+                f[i, 1] += fy
+                f[i, 2] += fz
+                t[i, 0] += s3[o]
+                t[i, 1] += s4[o]
+                t[i, 2] += s5[o]
+                weight = norm[i] + norm[j]
+                load_next[i] += weight
+                if j < end:  # j is this chunk's: write it directly, else into the halo
+                    f[j, 0] -= fx
+                    f[j, 1] -= fy
+                    f[j, 2] -= fz
+                    t[j, 0] += s6[o]
+                    t[j, 1] += s7[o]
+                    t[j, 2] += s8[o]
+                    load_next[j] += weight
+                else:
+                    h = j - end
+                    halo_f[c, h, 0] -= fx
+                    halo_f[c, h, 1] -= fy
+                    halo_f[c, h, 2] -= fz
+                    halo_t[c, h, 0] += s6[o]
+                    halo_t[c, h, 1] += s7[o]
+                    halo_t[c, h, 2] += s8[o]
+                    halo_f[c, h, 3] += weight
+                if wall[i]:
+                    wfx += fx
+                    wfy += fy
+                    wfz += fz
+                elif wall[j]:
+                    wfx -= fx
+                    wfy -= fy
+                    wfz -= fz
+                e_el += s9[o]
+                e_ad += s10[o]
+                n_contact += 1
+                ov_max = max(ov_max, delta)
+                excess_max = max(excess_max, delta - overlap_limit * min(radius[i], radius[j]))
+        chunk_acc[c, 0] = p_n
+        chunk_acc[c, 1] = p_s
+        chunk_acc[c, 2] = p_r
+        chunk_acc[c, 3] = p_w
+        chunk_acc[c, 4] = e_el
+        chunk_acc[c, 5] = e_ad
+        chunk_acc[c, 6] = wfx
+        chunk_acc[c, 7] = wfy
+        chunk_acc[c, 8] = wfz
+        chunk_acc[c, 9] = n_contact
+        chunk_acc[c, 10] = ov_max
+        chunk_acc[c, 11] = excess_max
 
 
 @njit(cache=True, inline="always")
@@ -284,14 +346,16 @@ def _collect(chunk_acc, acc, dt):
 
 
 @njit(cache=True)
-def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next,
-                    owner_end, halo_f, halo_t, chunk_acc, acc, overlap_limit):
+def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur, norm, load,
+                    load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
-    number of grains with a non-finite force."""
+    number of grains with a non-finite force.  ``cur`` (1,) is the memory set of the last
+    evaluation (pair_forces), flipped here."""
     f[:] = f_ext
     t[:] = 0.0
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t, owner_end,
-                halo_f, halo_t, chunk_acc, overlap_limit)
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur[0], norm, load, load_next, f, t,
+                owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit)
+    cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
     return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t)
@@ -299,8 +363,8 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, boun
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, owner_end, halo_f, halo_t, chunk_acc,
-            chunk_max, acc, overlap_limit):
+            x_ref, half_skin, pi, pj, sx, sy, bounds, p, memory, cur, norm, load, load_next, owner_end, halo_f, halo_t,
+            scratch, chunk_acc, chunk_max, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
     On entry f, t hold the forces of the last evaluation, or (resume=True) the step has
@@ -309,7 +373,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
     rebuild the neighbour list and call again with resume=True, which starts with that
     step's force evaluation.  With an UNSTABLE status (overlap beyond overlap_limit ·
     min(R_i, R_j), or a non-finite force) the state is suspect and the caller restores its
-    last good copy.
+    last good copy.  ``cur`` (1,): the pair memory set of the last evaluation (pair_forces).
     """
     limit2 = half_skin * half_skin
     if nsteps == 0:
@@ -318,8 +382,9 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
         if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, g, norm, load, load_next, f, t,
-                    owner_end, halo_f, halo_t, chunk_acc, overlap_limit)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur[0], norm, load, load_next, f,
+                    t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit)
+        cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
@@ -339,13 +404,15 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
 @njit(cache=True)
 def close_pairs(x, v, w, radius, pi, pj, sx, sy, p, g, acc, dt):
     """Book the second half of the last dissipated work of every pair of a list about to be
-    replaced (at the present positions and half-step velocities), into ``acc``."""
+    replaced (at the present positions and half-step velocities), into ``acc``; g
+    (N_MEMORY, pairs) is the memory of the last evaluation."""
     for k in range(pi.shape[0]):
         i = pi[k]
         j = pj[k]
         pw = _closing(x[j, 0] + sx[k] - x[i, 0], x[j, 1] + sy[k] - x[i, 1], x[j, 2] - x[i, 2], radius[i], radius[j],
                       v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                      w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p, g, k)
+                      w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p,
+                      (g[0, k], g[1, k], g[2, k], g[3, k], g[4, k], g[5, k], g[6, k], g[7, k], g[8, k]))
         acc[DISS_NORMAL] += pw[0] * dt
         acc[DISS_SLIDING] += pw[1] * dt
         acc[DISS_ROLLING] += pw[2] * dt

@@ -21,7 +21,7 @@ Parameter vector ``p`` (float64 array) used by :func:`pair_interaction`:
 Dissipated energy.  With velocity Verlet the force F_k evaluated at step k (from the
 half-step velocities u_{k−1/2}) acts through two half kicks whose exact work is
 F_k · v_k Δt, and v_k = (u_{k−1/2} + u_{k+1/2}) / 2.  So each pair keeps the dissipative
-"forces" G_k of its last evaluation (``g``, see :data:`N_MEMORY`) and every evaluation
+"forces" G_k of its last evaluation (its ``memory``, see :data:`N_MEMORY`) and every evaluation
 adds ½ (G_k + G_{k−1}) · u_{k−1/2} Δt per channel: the work each viscous or frictional
 term really did on the grains, even when the damping relaxes a motion in a few steps.
 """
@@ -32,7 +32,8 @@ import math
 import numpy as np
 
 N_PARAMS = 10
-# per-pair memory g[k, :]: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
+# per-pair memory, a tuple of: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
+# (the engine stores it as N_MEMORY rows, one per component)
 N_MEMORY = 9
 # The memory only feeds the dissipated-energy bookkeeping, never the dynamics: float32
 # (relative rounding 6e-8 of one step's dissipated work) halves its memory traffic.
@@ -70,9 +71,7 @@ def regularised_friction(ux, uy, uz, eta, cap):
     (u = v_t, a force) and rolling (u = ω_r, a torque).  The viscous branch needs no
     square root."""
     u2 = ux * ux + uy * uy + uz * uz
-    if eta * eta * u2 <= cap * cap:
-        return -eta * ux, -eta * uy, -eta * uz
-    s = -cap / math.sqrt(u2)
+    s = -eta if eta * eta * u2 <= cap * cap else -cap / math.sqrt(u2)
     return s * ux, s * uy, s * uz
 
 
@@ -135,11 +134,7 @@ def twisting_limit(a, shear_modulus):
 def twisting_torque(omega_w, eta, cap):
     """Scalar twisting torque on i along n: −sgn(ω_w) min(η|ω_w|, cap) [N m]."""
     mag = min(eta * abs(omega_w), cap)
-    if omega_w > 0.0:
-        return -mag
-    if omega_w < 0.0:
-        return mag
-    return 0.0
+    return -mag if omega_w > 0.0 else (mag if omega_w < 0.0 else 0.0)
 
 
 def relative_motion(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, lever):
@@ -175,34 +170,37 @@ def relative_motion(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, 
             wx - ww * nx, wy - ww * ny, wz - ww * nz, ww, li, lj)
 
 
-def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p, g, k):
+def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p, memory):
     """The second half ½ G_prev · u_now [W] of a pair's last dissipated work, per channel
-    (normal, sliding, rolling, twisting), for a pair leaving the list at a rebuild."""
-    if g[k, 8] == 0.0:
+    (normal, sliding, rolling, twisting), for a pair leaving the list at a rebuild;
+    ``memory`` is the pair's memory tuple of its last evaluation."""
+    if memory[8] == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
         dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p[8])
-    return (0.5 * g[k, 0] * v_n, 0.5 * (g[k, 1] * vtx + g[k, 2] * vty + g[k, 3] * vtz),
-            0.5 * (g[k, 4] * wrx + g[k, 5] * wry + g[k, 6] * wrz), 0.5 * g[k, 7] * ww)
+    return (0.5 * memory[0] * v_n, 0.5 * (memory[1] * vtx + memory[2] * vty + memory[3] * vtz),
+            0.5 * (memory[4] * wrx + memory[5] * wry + memory[6] * wrz), 0.5 * memory[7] * ww)
 
 
 def pair_interaction(dx, dy, dz, ri, rj,
                      vix, viy, viz, vjx, vjy, vjz,
-                     wix, wiy, wiz, wjx, wjy, wjz, p, g, k, load_i, load_j):
+                     wix, wiy, wiz, wjx, wjy, wjz, p, memory, load_i, load_j):
     """Everything one contact does, for centres separated by (dx, dy, dz) = x_j − x_i.
 
     load_i, load_j : the grains' stability loads (:func:`stability_loads`), used by the
     ``limited`` friction update only (p[9] > 0).
 
-    ``g[k]`` is the pair's memory of its last evaluation (module docs); it is read and
-    overwritten.  Returns a tuple of 16 floats: force on i (3) [N], torque on i (3) [N m],
-    torque on j (3) [N m] (the force on j is minus the force on i), elastic energy,
-    adhesive energy [J], dissipated power of the normal damping, sliding, rolling and
-    twisting channels [W], and the overlap max(δ, 0) [m].  Forces and energies are zero
+    ``memory`` is the pair's memory tuple of its last evaluation (module docs).  Returns
+    25 floats: force on i (3) [N], torque on i (3) [N m], torque on j (3) [N m] (the force
+    on j is minus the force on i), elastic energy, adhesive energy [J], dissipated power of
+    the normal damping, sliding, rolling and twisting channels [W], the overlap max(δ, 0)
+    [m], and (the last N_MEMORY) the pair's new memory.  Forces and energies are zero
     for δ ≤ 0; a contact that has just opened still books the second half of its last work.
+
+    This and the functions it calls have one return statement each and no loops, so that
+    a compiled loop over pairs runs as SIMD code (``adem.engine.cpu.pair_forces``).  A pair
+    out of contact now and at its last evaluation gets zeros (its memory is zero).
     """
-    if g[k, 8] == 0.0 and dx * dx + dy * dy + dz * dz >= (ri + rj) * (ri + rj):
-        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
         dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p[8])
     fx = fy = fz = 0.0
@@ -248,17 +246,9 @@ def pair_interaction(dx, dy, dz, ri, rj,
         e_ad = -f_adh * delta
 
     # dissipated power: ½ (G_now + G_prev) · u_now per channel, then remember G_now
-    p_n = 0.5 * (f_damp + g[k, 0]) * v_n
-    p_s = -0.5 * ((ftx - g[k, 1]) * vtx + (fty - g[k, 2]) * vty + (ftz - g[k, 3]) * vtz)
-    p_r = -0.5 * ((trx - g[k, 4]) * wrx + (try_ - g[k, 5]) * wry + (trz - g[k, 6]) * wrz)
-    p_w = -0.5 * (tw - g[k, 7]) * ww
-    g[k, 0] = f_damp
-    g[k, 1] = -ftx
-    g[k, 2] = -fty
-    g[k, 3] = -ftz
-    g[k, 4] = -trx
-    g[k, 5] = -try_
-    g[k, 6] = -trz
-    g[k, 7] = -tw
-    g[k, 8] = 1.0 if touching else 0.0
-    return (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, e_el, e_ad, p_n, p_s, p_r, p_w, max(delta, 0.0))
+    p_n = 0.5 * (f_damp + memory[0]) * v_n
+    p_s = -0.5 * ((ftx - memory[1]) * vtx + (fty - memory[2]) * vty + (ftz - memory[3]) * vtz)
+    p_r = -0.5 * ((trx - memory[4]) * wrx + (try_ - memory[5]) * wry + (trz - memory[6]) * wrz)
+    p_w = -0.5 * (tw - memory[7]) * ww
+    return (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, e_el, e_ad, p_n, p_s, p_r, p_w, max(delta, 0.0),
+            f_damp, -ftx, -fty, -ftz, -trx, -try_, -trz, -tw, 1.0 if touching else 0.0)
