@@ -122,7 +122,7 @@ class Simulation:
         self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
         self._scratch = np.zeros((cpu.N_SCRATCH, self.n_chunks * cpu.BLOCK))
         self._cur = np.zeros(1, dtype=np.int64)  # which set of self._memory holds the last evaluation
-        self._chunk_max = np.zeros(self.n_chunks)
+        self._counts = np.zeros((self.n_chunks, 2), dtype=np.int64)  # per chunk: non-finite, moved grains
         self._observers: list[_Observer] = []
         if _checkpoint is None:
             self.forces = np.zeros((n, 3))
@@ -310,7 +310,7 @@ class Simulation:
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
                 g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
                 self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end, self._halo_f,
-                self._halo_t, self._scratch, self._chunk_acc, self._chunk_max, self._acc, self.max_overlap)
+                self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:

@@ -74,37 +74,44 @@ N_ACC = 12
 _N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, spare
 
 
+# The per-grain passes work on the N×3 arrays as flat views (element 3i + k), which
+# compiles to much tighter code than 2-D indexing.
+
 @njit(cache=True, inline="always")
-def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref):
+def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2):
     """First half kick and drift of grain i, then f, t reset for the next force
-    accumulation; returns the squared displacement since the list was built [m²]."""
+    accumulation; returns 1 if it has moved more than √limit2 since the list was built,
+    else 0."""
     hdt = 0.5 * dt
     im = inv_m[i] * hdt
     ii = inv_i[i] * hdt
     d2 = 0.0
     for k in range(3):
-        v[i, k] += f[i, k] * im
-        w[i, k] += t[i, k] * ii
-        x[i, k] += v[i, k] * dt
-        dk = x[i, k] - x_ref[i, k]
-        d2 += dk * dk
-        f[i, k] = f_ext[i, k]
-        t[i, k] = 0.0
-    return d2
+        a = 3 * i + k
+        v[a] += f[a] * im
+        w[a] += t[a] * ii
+        x[a] += v[a] * dt
+        d = x[a] - x_ref[a]
+        d2 += d * d
+        f[a] = f_ext[a]
+        t[a] = 0.0
+    return 1 if d2 > limit2 else 0
 
 
 @njit(cache=True, parallel=True)
-def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max):
+def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts):
     """First half kick and drift of every grain (immobile ones have inv_m = 0); returns
-    the largest squared displacement since the neighbour list was built [m²]."""
+    how many grains have moved more than √limit2 [m] since the neighbour list was built."""
     n = x.shape[0]
-    nch = chunk_max.shape[0]
+    nch = counts.shape[0]
+    xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
+    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
     for c in prange(nch):
-        worst = 0.0
+        moved = 0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            worst = max(worst, _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref))
-        chunk_max[c] = worst
-    return chunk_max.max()
+            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, limit2)
+        counts[c, 1] = moved
+    return counts[:, 1].sum()
 
 
 # Pairs per block of pair_forces: the contact law runs over a block at a time into the
@@ -264,67 +271,78 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cu
         chunk_acc[c, 11] = excess_max
 
 
-@njit(cache=True, inline="always")
-def _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
-    """Add the halo contributions to grain i in chunk order and clear them, and make its
-    stability load norm_i · Σ_contacts (norm_i + norm_j) (contact.stability_loads) from
-    this evaluation's contacts; returns whether its force and torque are finite."""
-    s = load_next[i]
+@njit(cache=True)
+def _add_halos(f, t, load_next, owner_end, halo_f, halo_t):
+    """Add each chunk's halo into the grains it belongs to, in chunk order, and clear it
+    (serial: the halos hold a few layers of grains)."""
+    n = f.shape[0]
     for c in range(owner_end.shape[0]):
-        o = i - owner_end[c]
-        if 0 <= o < halo_f.shape[1]:
+        start = owner_end[c]
+        for o in range(min(halo_f.shape[1], n - start)):
+            i = start + o
             for k in range(3):
                 f[i, k] += halo_f[c, o, k]
                 t[i, k] += halo_t[c, o, k]
                 halo_f[c, o, k] = 0.0
                 halo_t[c, o, k] = 0.0
-            s += halo_f[c, o, 3]
+            load_next[i] += halo_f[c, o, 3]
             halo_f[c, o, 3] = 0.0
-    load[i] = norm[i] * s
-    load_next[i] = 0.0
-    return (math.isfinite(f[i, 0]) and math.isfinite(f[i, 1]) and math.isfinite(f[i, 2])
-            and math.isfinite(t[i, 0]) and math.isfinite(t[i, 1]) and math.isfinite(t[i, 2]))
 
 
 @njit(cache=True, inline="always")
-def _kick(i, hdt, v, w, f, t, inv_m, inv_i):
+def _finish_grain(i, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next):
+    """Second half kick of grain i (flat N×3 arrays), and its stability load
+    norm_i · Σ_contacts (norm_i + norm_j) (contact.stability_loads) from this evaluation's
+    contacts; returns 1 if its force or torque is not finite, else 0."""
+    load[i] = norm[i] * load_next[i]
+    load_next[i] = 0.0
     im = inv_m[i] * hdt
     ii = inv_i[i] * hdt
+    zero = 0.0  # x − x is 0 exactly for finite x, NaN for ±inf and NaN
     for k in range(3):
-        v[i, k] += f[i, k] * im
-        w[i, k] += t[i, k] * ii
+        a = 3 * i + k
+        zero += (f[a] - f[a]) + (t[a] - t[a])
+        v[a] += f[a] * im
+        w[a] += t[a] * ii
+    return 0 if zero == 0.0 else 1
 
 
 @njit(cache=True, parallel=True)
-def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t):
+def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t, counts):
     """Complete the forces with the halos and give the second half kick.  Returns the
     number of grains with a non-finite force or torque."""
-    bad = 0
-    for i in prange(v.shape[0]):
-        if not _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
-            bad += 1
-        _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
-    return bad
+    _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
+    n = v.shape[0]
+    nch = counts.shape[0]
+    vf, wf, ff, tf = v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
+    for c in prange(nch):
+        bad = 0
+        for i in range(c * n // nch, (c + 1) * n // nch):
+            bad += _finish_grain(i, 0.5 * dt, vf, wf, ff, tf, inv_m, inv_i, norm, load, load_next)
+        counts[c, 0] = bad
+    return counts[:, 0].sum()
 
 
 @njit(cache=True, parallel=True)
 def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, owner_end, halo_f,
-                      halo_t, chunk_max):
+                      halo_t, limit2, counts):
     """One pass that ends a step and starts the next: halos, second half kick, first half
     kick, drift (the arithmetic of finish_kick followed by kick_drift).  Returns
-    (non-finite grains, largest squared displacement since the list was built [m²])."""
+    (non-finite grains, grains moved more than √limit2 [m] since the list was built)."""
+    _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
     n = x.shape[0]
-    nch = chunk_max.shape[0]
-    bad = 0
+    nch = counts.shape[0]
+    xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
+    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
     for c in prange(nch):
-        worst = 0.0
+        bad = 0
+        moved = 0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            if not _add_halos(i, f, t, norm, load, load_next, owner_end, halo_f, halo_t):
-                bad += 1
-            _kick(i, 0.5 * dt, v, w, f, t, inv_m, inv_i)
-            worst = max(worst, _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref))
-        chunk_max[c] = worst
-    return bad, chunk_max.max()
+            bad += _finish_grain(i, 0.5 * dt, vf, wf, ff, tf, inv_m, inv_i, norm, load, load_next)
+            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, limit2)
+        counts[c, 0] = bad
+        counts[c, 1] = moved
+    return counts[:, 0].sum(), counts[:, 1].sum()
 
 
 @njit(cache=True)
@@ -358,13 +376,14 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, boun
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
-    return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t)
+    return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t,
+                       np.zeros((chunk_acc.shape[0], 2), dtype=np.int64))
 
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
             x_ref, half_skin, pi, pj, sx, sy, bounds, p, memory, cur, norm, load, load_next, owner_end, halo_f, halo_t,
-            scratch, chunk_acc, chunk_max, acc, overlap_limit):
+            scratch, chunk_acc, counts, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
     On entry f, t hold the forces of the last evaluation, or (resume=True) the step has
@@ -379,7 +398,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
     if nsteps == 0:
         return 0, OK
     if not resume:
-        if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, chunk_max) > limit2 or force_rebuild:
+        if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts) > 0 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
         pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur[0], norm, load, load_next, f,
@@ -389,14 +408,15 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
         if s == nsteps - 1:
-            if finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t) > 0:
+            if finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t,
+                           counts) > 0:
                 return s, UNSTABLE_NONFINITE
         else:
-            bad, disp2 = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next,
-                                           owner_end, halo_f, halo_t, chunk_max)
+            bad, moved = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next,
+                                           owner_end, halo_f, halo_t, limit2, counts)
             if bad > 0:
                 return s, UNSTABLE_NONFINITE
-            if force_rebuild or disp2 > limit2:
+            if force_rebuild or moved > 0:
                 return s + 1, NEEDS_REBUILD
     return nsteps, OK
 
