@@ -120,7 +120,7 @@ class Simulation:
         n = len(self.state)
         self.n_chunks = self.threads if _checkpoint is None else _checkpoint["n_chunks"]
         self._chunk_acc = np.zeros((self.n_chunks, cpu._N_CHUNK_ACC))
-        self._scratch = np.zeros((cpu.N_SCRATCH, self.n_chunks * cpu.BLOCK))
+        self._scratch = cpu.scratch_buffer(self.n_chunks)
         self._cur = np.zeros(1, dtype=np.int64)  # which set of self._memory holds the last evaluation
         self._counts = np.zeros((self.n_chunks, 2), dtype=np.int64)  # per chunk: non-finite, moved grains
         self._observers: list[_Observer] = []

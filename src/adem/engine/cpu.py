@@ -116,8 +116,21 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts):
 
 # Pairs per block of pair_forces: the contact law runs over a block at a time into the
 # per-chunk scratch (SIMD code), whose results are then added into the grains.
-BLOCK = 128
-N_SCRATCH = 16  # the 16 floats pair_interaction returns
+BLOCK = 64
+N_SCRATCH = 16  # the 16 floats pair_interaction returns besides the memory
+
+
+def scratch_buffer(n_chunks: int) -> np.ndarray:
+    """The scratch of pair_forces: for each chunk, N_SCRATCH rows of BLOCK floats, one
+    after the other (so that a chunk's rows lie together, away from the other chunks')."""
+    return np.zeros((n_chunks + 1) * N_SCRATCH * BLOCK)
+
+
+@njit(cache=True, inline="always")
+def _scratch_row(scratch, r, n_chunks):
+    """Row r of the scratch as one array over all chunks: chunk c's block is at
+    c · N_SCRATCH · BLOCK onwards."""
+    return scratch[r * BLOCK:r * BLOCK + n_chunks * N_SCRATCH * BLOCK]
 
 
 def memory_rows(n_pairs: int) -> np.ndarray:
@@ -140,8 +153,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cu
     to memory[1 − cur] (the caller flips ``cur``).  Every row is handed to the loop as an
     array of its own, and no array is sliced inside it: Numba then compiles the loop with
     its arrays marked as not aliased, and the contact law over a block runs as SIMD code.
-    ``scratch`` (N_SCRATCH, chunks · BLOCK) holds a block's results until they are added
-    into the grains, in pair order (so the sums are bitwise those of a scalar loop).
+    ``scratch`` (scratch_buffer) holds a block's results until they are added into the
+    grains, in pair order (so the sums are bitwise those of a scalar loop).
     """
     nch = bounds.shape[0] - 1
     # the law's parameters as a tuple of floats (an array handed to it would count as an alias)
@@ -151,10 +164,14 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cu
     new = memory[1 - cur]
     m0, m1, m2, m3, m4, m5, m6, m7, m8 = old[0], old[1], old[2], old[3], old[4], old[5], old[6], old[7], old[8]
     n0, n1, n2, n3, n4, n5, n6, n7, n8 = new[0], new[1], new[2], new[3], new[4], new[5], new[6], new[7], new[8]
-    s0, s1, s2, s3, s4, s5, s6, s7 = (scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5],
-                                      scratch[6], scratch[7])
-    s8, s9, s10, s11, s12, s13, s14, s15 = (scratch[8], scratch[9], scratch[10], scratch[11], scratch[12],
-                                            scratch[13], scratch[14], scratch[15])
+    s0, s1, s2, s3 = (_scratch_row(scratch, 0, nch), _scratch_row(scratch, 1, nch), _scratch_row(scratch, 2, nch),
+                      _scratch_row(scratch, 3, nch))
+    s4, s5, s6, s7 = (_scratch_row(scratch, 4, nch), _scratch_row(scratch, 5, nch), _scratch_row(scratch, 6, nch),
+                      _scratch_row(scratch, 7, nch))
+    s8, s9, s10, s11 = (_scratch_row(scratch, 8, nch), _scratch_row(scratch, 9, nch), _scratch_row(scratch, 10, nch),
+                        _scratch_row(scratch, 11, nch))
+    s12, s13, s14, s15 = (_scratch_row(scratch, 12, nch), _scratch_row(scratch, 13, nch),
+                          _scratch_row(scratch, 14, nch), _scratch_row(scratch, 15, nch))
     for c in prange(nch):
         end = owner_end[c]
         e_el = 0.0
@@ -171,7 +188,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cu
         excess_max = -np.inf
         for k0 in range(bounds[c], bounds[c + 1], BLOCK):
             k1 = min(k0 + BLOCK, bounds[c + 1])
-            base = c * BLOCK - k0
+            base = c * N_SCRATCH * BLOCK - k0
             for k in range(k0, k1):  # the contact law, SIMD
                 i = pi[k]
                 j = pj[k]
