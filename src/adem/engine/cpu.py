@@ -8,6 +8,17 @@ grain j ≥ owner_end[c] (a few layers of grains past its end) goes into the chu
 halo buffer instead, and the per-grain pass adds the halos in chunk order.  So every array
 element has one writer and the result is bitwise the same for a given input and chunk
 count, however the threads are scheduled.
+
+The pair pass (pair_forces) runs the contact law over blocks of BLOCK pairs as SIMD code
+(4 pairs per AVX2 instruction), into a scratch, and then adds the block's results into the
+grains in pair order.  LLVM vectorises that loop only while (1) Numba marks its arrays as
+not aliased, which it does for a parallel loop in whose body no array is sliced or
+assigned and no element of a bool array is read: so every memory and scratch row is
+sliced beforehand and handed in as an array of its own, the law's parameters are a tuple,
+and the wall flags are read as uint8; (2) no array is read and written in the same loop,
+hence the double-buffered pair memory; (3) the law (adem.model.contact) has one return
+statement per function and no loops, and divisions raise nothing (error_model="numpy").
+tests/test_engine_simd.py checks the machine code.
 """
 from __future__ import annotations
 

@@ -4,7 +4,11 @@ Each function is ordinary Python on floats so that it can be read, tested on its
 compiled unchanged by Numba for the CPU kernels (``adem.engine.cpu``) or, later, as CUDA
 device functions.  SI units throughout.
 
-Parameter vector ``p`` (float64 array) used by :func:`pair_interaction`:
+The engine runs :func:`pair_interaction` over blocks of pairs as SIMD code; that holds
+only while every function here that it calls has one return statement and no loop
+(``adem.engine.cpu`` has the other rules, and tests/test_engine_simd.py checks them).
+
+Parameters ``p`` (a tuple or float64 array) used by :func:`pair_interaction`:
 
     p[0] M      reduced modulus Y/(2(1−ν²))          [Pa]
     p[1] G      shear modulus Y/(2(1+ν))             [Pa]

@@ -1,0 +1,36 @@
+"""The contact law of the pair pass compiles to SIMD code (adem.engine.cpu.pair_forces).
+
+The law in adem/model/contact.py is vectorised by LLVM only while it keeps to a few rules
+(one return statement per function, no loops, no array handed into it, no array sliced
+inside the parallel loop).  Breaking one of them keeps every result the same and makes the
+engine about a third slower without a word, so this test looks at the machine code.
+"""
+import platform
+import re
+
+import numba
+import numpy as np
+import pytest
+
+from adem.engine import cpu
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="checks x86 instructions")
+def test_contact_law_runs_on_vectors():
+    # a fresh compilation of the kernel (the cached one cannot be inspected)
+    kernel = numba.njit(parallel=True, error_model="numpy")(cpu.pair_forces.py_func)
+    rng = np.random.default_rng(0)
+    n, n_pairs = 50, 80
+    x = rng.random((n, 3))
+    pi = np.sort(rng.integers(0, n - 1, n_pairs))
+    pj = pi + 1
+    kernel(x, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, 0.5), np.zeros(n, dtype=np.bool_), pi, pj,
+           np.zeros(n_pairs), np.zeros(n_pairs), np.array([0, n_pairs]), np.ones(10), cpu.memory_rows(n_pairs), 0,
+           np.ones(n), np.ones(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.array([n]),
+           np.zeros((1, 1, 4)), np.zeros((1, 1, 3)), cpu.scratch_buffer(1), np.zeros((1, cpu._N_CHUNK_ACC)), 0.5)
+    asm = "".join(kernel.inspect_asm().values())
+    packed_sqrt = re.findall(r"\bv?sqrtpd\b", asm)   # square roots on vectors of doubles
+    scalar_sqrt = re.findall(r"\bv?sqrtsd\b", asm)
+    # the law takes three square roots per pair (|d|, the contact radius, the friction caps)
+    assert len(packed_sqrt) >= 3, f"the contact law is not vectorised: {len(packed_sqrt)} packed, " \
+                                  f"{len(scalar_sqrt)} scalar square roots in pair_forces"
