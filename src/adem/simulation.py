@@ -238,8 +238,8 @@ class Simulation:
         self._set_threads()
         bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
                                   self._bounds, self.params, self._memory, self._cur, g.norm, g.load, g.load_next,
-                                  self._owner_end, self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._acc,
-                                  self.max_overlap)
+                                  self._owner_end, self._halo_f, self._halo_t, self._scratch, self._chunk_acc,
+                                  self._counts, self._acc, self.max_overlap)
         g.pull(self.state, self.forces, self.torques)
         if bad:
             raise SimulationUnstable(f"{bad} grains have a non-finite force at step {self.step}")

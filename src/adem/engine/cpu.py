@@ -255,7 +255,9 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cu
                 t[i, 2] += s5[o]
                 weight = norm[i] + norm[j]
                 load_next[i] += weight
-                if j < end:  # j is this chunk's: write it directly, else into the halo
+                # j is this chunk's: write it directly, else into the halo.  (Written out twice:
+                # picking the target array into a variable would count as an alias, above.)
+                if j < end:
                     f[j, 0] -= fx
                     f[j, 1] -= fy
                     f[j, 2] -= fz
@@ -393,7 +395,7 @@ def _collect(chunk_acc, acc, dt):
 
 @njit(cache=True)
 def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur, norm, load,
-                    load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, acc, overlap_limit):
+                    load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force.  ``cur`` (1,) is the memory set of the last
     evaluation (pair_forces), flipped here."""
@@ -404,8 +406,7 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, boun
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
     zero = np.zeros(v.shape[0])
-    return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t,
-                       np.zeros((chunk_acc.shape[0], 2), dtype=np.int64))
+    return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t, counts)
 
 
 @njit(cache=True)
