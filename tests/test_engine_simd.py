@@ -22,10 +22,11 @@ def test_contact_law_runs_on_vectors():
     rng = np.random.default_rng(0)
     n, n_pairs = 50, 80
     x = rng.random((n, 3))
-    pi = np.sort(rng.integers(0, n - 1, n_pairs))
+    pi = np.sort(rng.integers(0, n - 1, n_pairs)).astype(np.int32)  # the types of neighbors.build_pairs
     pj = pi + 1
+    shift = np.zeros(n_pairs, dtype=np.int8)
     kernel(x, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, 0.5), np.zeros(n, dtype=np.bool_), pi, pj,
-           np.zeros(n_pairs), np.zeros(n_pairs), np.array([0, n_pairs]), np.ones(10), cpu.memory_rows(n_pairs), 0,
+           shift, shift, 1.0, 1.0, np.array([0, n_pairs]), np.ones(10), cpu.memory_rows(n_pairs), 0,
            np.ones(n), np.ones(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.array([n]),
            np.zeros((1, 1, 4)), np.zeros((1, 1, 3)), cpu.scratch_buffer(1), np.zeros((1, cpu._N_CHUNK_ACC)), 0.5,
            1e-3, True, np.zeros((n, 3)), np.ones(n), np.ones(n), x.copy(), 1.0, np.zeros((1, 2), dtype=np.int64))

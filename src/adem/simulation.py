@@ -168,8 +168,8 @@ class Simulation:
         g = self._g
         box = self.state.box
         if close:
-            cpu.close_pairs(g.x, g.v, g.w, g.radii, *self._pairs, self.params, self._memory[self._cur[0]], self._acc,
-                            self.dt)
+            cpu.close_pairs(g.x, g.v, g.w, g.radii, *self._pair_list(), self.params, self._memory[self._cur[0]],
+                            self._acc, self.dt)
         neighbors.wrap_positions(g.x, g.images, box.lx, box.ly)
         g.permute(neighbors.spatial_order(g.x, g.radii, box.lx, box.ly, self.skin))
         self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
@@ -177,6 +177,11 @@ class Simulation:
         self._chunk_pairs()
         self._memory = cpu.memory_rows(len(self._pairs[0]))
         self.rebuilds += 1
+
+    def _pair_list(self) -> tuple:
+        """The pair list as the kernels take it: i, j (int32), the periodic shifts of j in
+        units of the box (int8), the box lengths lx, ly [m]."""
+        return (*self._pairs, self.state.box.lx, self.state.box.ly)
 
     def _start_loads(self) -> None:
         """Each grain's friction norm and the stability loads of its present contacts (the
@@ -217,8 +222,8 @@ class Simulation:
         g = self._g
         pi, pj, sx, sy = self._pairs
         d = g.x[pj] - g.x[pi]
-        d[:, 0] += sx
-        d[:, 1] += sy
+        d[:, 0] += sx * self.state.box.lx
+        d[:, 1] += sy * self.state.box.ly
         return g.radii[pi] + g.radii[pj] - np.linalg.norm(d, axis=1)
 
     def _check_initial_overlaps(self, fraction: float) -> None:
@@ -236,7 +241,7 @@ class Simulation:
     def _evaluate_forces(self) -> None:
         g = self._g
         self._set_threads()
-        bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pairs,
+        bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pair_list(),
                                   self._bounds, self.params, self._memory, self._cur, g.norm, g.load, g.load_next,
                                   self._owner_end, self._halo_f, self._halo_t, self._scratch, self._chunk_acc,
                                   self._counts, self._acc, self.max_overlap)
@@ -308,7 +313,7 @@ class Simulation:
         while nsteps > 0:
             completed, status = cpu.advance(
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
-                g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pairs, self._bounds,
+                g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
                 self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end, self._halo_f,
                 self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
             self.step += completed
@@ -381,7 +386,9 @@ class Simulation:
                               ("pair_memory", self._memory[self._cur[0]].T),
                               ("stability_load", self._g.load)):
                 h.create_dataset(f"sim/{name}", data=arr)
-            for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), self._pairs):
+            pi, pj, sx, sy = self._pairs  # the shifts saved in m, as files before int8 shifts had them
+            for name, arr in (("pair_i", pi), ("pair_j", pj), ("shift_x", sx * self.state.box.lx),
+                              ("shift_y", sy * self.state.box.ly)):
                 h.create_dataset(f"sim/{name}", data=arr)
             h.attrs["material"] = repr(self.material.to_dict())
             for name in ("dt", "skin", "threads", "n_chunks", "lever_arm", "friction", "max_overlap", "step",
@@ -430,7 +437,9 @@ class Simulation:
         self._g = _Grains(self.state, self.forces, self.torques, self.external_force, ck["order"])
         self._acc = np.ascontiguousarray(ck["acc"])
         self._x_ref = np.ascontiguousarray(ck["x_ref"])
-        self._pairs = tuple(np.ascontiguousarray(ck[k]) for k in ("pair_i", "pair_j", "shift_x", "shift_y"))
+        box = self.state.box
+        self._pairs = (ck["pair_i"].astype(np.int32), ck["pair_j"].astype(np.int32),
+                       np.rint(ck["shift_x"] / box.lx).astype(np.int8), np.rint(ck["shift_y"] / box.ly).astype(np.int8))
         self._chunk_pairs()
         self._start_loads()
         if "stability_load" in ck:  # files written before the limited friction recompute them

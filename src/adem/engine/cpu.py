@@ -166,8 +166,8 @@ def memory_rows(n_pairs: int) -> np.ndarray:
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur, norm, load, load_next, f, t,
-                owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, dt, drift, f_ext, inv_m, inv_i, x_ref,
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, f,
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, dt, drift, f_ext, inv_m, inv_i, x_ref,
                 limit2, counts):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
@@ -232,7 +232,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cu
             for k in range(k0, k1):  # the contact law, SIMD
                 i = pi[k]
                 j = pj[k]
-                r = _pair(x[j, 0] + sx[k] - x[i, 0], x[j, 1] + sy[k] - x[i, 1], x[j, 2] - x[i, 2],
+                r = _pair(x[j, 0] + sx[k] * lx - x[i, 0], x[j, 1] + sy[k] * ly - x[i, 1], x[j, 2] - x[i, 2],
                              radius[i], radius[j], v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
                              w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], q,
                              (m0[k], m1[k], m2[k], m3[k], m4[k], m5[k], m6[k], m7[k], m8[k]), load[i], load[j])
@@ -401,16 +401,16 @@ def _collect(chunk_acc, acc, dt):
 
 
 @njit(cache=True)
-def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur, norm, load,
-                    load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
+def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm,
+                    load, load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force.  ``cur`` (1,) is the memory set of the last
     evaluation (pair_forces), flipped here."""
     f[:] = f_ext
     t[:] = 0.0
     zero = np.zeros(v.shape[0])  # (no kick: the finishing pass runs with dt = 0 and no drift)
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur[0], norm, load, load_next, f, t,
-                owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, 0.0, False, f_ext, zero, zero, x, 0.0,
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, 0.0, False, f_ext, zero, zero, x, 0.0,
                 counts)
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
@@ -420,8 +420,8 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, boun
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, bounds, p, memory, cur, norm, load, load_next, owner_end, halo_f, halo_t,
-            scratch, chunk_acc, counts, acc, overlap_limit):
+            x_ref, half_skin, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, owner_end, halo_f,
+            halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
     On entry f, t hold the forces of the last evaluation, or (resume=True) the step has
@@ -440,8 +440,8 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
         drift = s < nsteps - 1  # the last step ends with its second half kick
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, bounds, p, memory, cur[0], norm, load, load_next, f,
-                    t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, dt, drift, f_ext, inv_m, inv_i,
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next,
+                    f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, dt, drift, f_ext, inv_m, inv_i,
                     x_ref, limit2, counts)
         cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
@@ -457,15 +457,15 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
 
 
 @njit(cache=True)
-def close_pairs(x, v, w, radius, pi, pj, sx, sy, p, g, acc, dt):
+def close_pairs(x, v, w, radius, pi, pj, sx, sy, lx, ly, p, g, acc, dt):
     """Book the second half of the last dissipated work of every pair of a list about to be
     replaced (at the present positions and half-step velocities), into ``acc``; g
     (N_MEMORY, pairs) is the memory of the last evaluation."""
     for k in range(pi.shape[0]):
         i = pi[k]
         j = pj[k]
-        pw = _closing(x[j, 0] + sx[k] - x[i, 0], x[j, 1] + sy[k] - x[i, 1], x[j, 2] - x[i, 2], radius[i], radius[j],
-                      v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
+        pw = _closing(x[j, 0] + sx[k] * lx - x[i, 0], x[j, 1] + sy[k] * ly - x[i, 1], x[j, 2] - x[i, 2], radius[i],
+                      radius[j], v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
                       w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p,
                       (g[0, k], g[1, k], g[2, k], g[3, k], g[4, k], g[5, k], g[6, k], g[7, k], g[8, k]))
         acc[DISS_NORMAL] += pw[0] * dt

@@ -1,8 +1,9 @@
 """Cell list + half Verlet list with skin for a box periodic in x, y and open in z.
 
 Each pair (i < j) within R_i + R_j + skin is listed once, with the periodic shift
-(s_x, s_y) [m] that takes x_j to the image nearest x_i, so that the force loop needs no
-minimum-image arithmetic.  Pairs of two immobile grains are left out.  The list stays
+(s_x L_x, s_y L_y), s ∈ {−1, 0, 1} (int8), that takes x_j to the image nearest x_i, so that
+the force loop needs no minimum-image arithmetic.  Grain indices are int32, so that a pair
+takes 10 bytes.  Pairs of two immobile grains are left out.  The list stays
 valid while no grain has moved more than half the skin since the build.
 """
 from __future__ import annotations
@@ -120,18 +121,18 @@ def _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items, 
                         continue
                     dx = x[j, 0] - x[i, 0]
                     dy = x[j, 1] - x[i, 1]
-                    sx = 0.0
-                    sy = 0.0
+                    sx = 0
+                    sy = 0
                     if dx > 0.5 * lx:
-                        sx = -lx
+                        sx = -1
                     elif dx < -0.5 * lx:
-                        sx = lx
+                        sx = 1
                     if dy > 0.5 * ly:
-                        sy = -ly
+                        sy = -1
                     elif dy < -0.5 * ly:
-                        sy = ly
-                    dx += sx
-                    dy += sy
+                        sy = 1
+                    dx += sx * lx
+                    dy += sy * ly
                     ddz = x[j, 2] - x[i, 2]
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + ddz * ddz < cut * cut:
@@ -147,28 +148,31 @@ def _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items, 
 def build_pairs(x, radius, immobile, lx, ly, skin):
     """Half pair list of grains closer than R_i + R_j + skin.
 
-    Returns (pair_i, pair_j, shift_x, shift_y) sorted by i, then by cell traversal.
-    Positions must already be wrapped into [0, lx) × [0, ly).
+    Returns (pair_i, pair_j, shift_x, shift_y) sorted by i, then by cell traversal: int32
+    grain indices and int8 shifts in units of lx, ly.  Positions must already be wrapped
+    into [0, lx) × [0, ly).
     """
     n = x.shape[0]
+    if n >= 2 ** 31:
+        raise ValueError("the pair list holds int32 grain indices: at most 2^31 − 1 grains")
     nx, ny, nz, z0, cz = _grid(x, radius, lx, ly, skin)
     cell, start, items = _bin(x, lx, ly, nx, ny, nz, z0, cz)
     offx = _axis_offsets(nx)
     offy = _axis_offsets(ny)
-    dummy_i = np.empty(0, np.int64)
-    dummy_f = np.empty(0, np.float64)
+    dummy_i = np.empty(0, np.int32)
+    dummy_s = np.empty(0, np.int8)
     counts = np.empty(n + 1, np.int64)
     counts[0] = 0
     for i in prange(n):
         counts[i + 1] = _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items,
-                              offx, offy, dummy_i, dummy_f, dummy_f, -1)
+                              offx, offy, dummy_i, dummy_s, dummy_s, -1)
     for i in range(n):
         counts[i + 1] += counts[i]
     npairs = counts[n]
-    pj = np.empty(npairs, np.int64)
-    sx = np.empty(npairs, np.float64)
-    sy = np.empty(npairs, np.float64)
-    pi = np.empty(npairs, np.int64)
+    pj = np.empty(npairs, np.int32)
+    sx = np.empty(npairs, np.int8)
+    sy = np.empty(npairs, np.int8)
+    pi = np.empty(npairs, np.int32)
     for i in prange(n):
         _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items,
               offx, offy, pj, sx, sy, counts[i])
