@@ -2,6 +2,7 @@
 physics (model.md §3)."""
 from __future__ import annotations
 
+import h5py
 import numba
 import numpy as np
 import pytest
@@ -38,6 +39,35 @@ def test_pair_straddling_the_periodic_boundary_collides_as_inside_the_box(corner
                                    atol=1e-9 * speed / R)
     assert a.observables()["dissipated"] > 0
     assert b.observables()["dissipated"] == pytest.approx(a.observables()["dissipated"], rel=1e-8)
+
+
+def test_periodic_pair_saves_its_shift_in_metres_and_resumes_bitwise(tmp_path):
+    """The pair list keeps a pair's periodic shift as an int8 multiple of the box; the
+    checkpoint stores it in metres (its format before) and a resumed run continues bit for
+    bit."""
+    box = PAIR_BOX
+    speed = 0.8
+    inside = colliding_pair(speed, 0.4, spins=_spins(speed))
+    corner = inside.positions.mean(axis=0) - np.array([box.lx / 2, box.ly / 2, 0.0])
+    straight = adem.Simulation(colliding_pair(speed, 0.4, spins=_spins(speed), center=corner), dt=DT, threads=1)
+    resumed_from = adem.Simulation(colliding_pair(speed, 0.4, spins=_spins(speed), center=corner), dt=DT, threads=1)
+    straight.run(300)
+    resumed_from.run(120)
+    pi, pj, sx, sy = resumed_from._pairs
+    assert pi.dtype == pj.dtype == np.int32 and sx.dtype == sy.dtype == np.int8
+    assert sx[0] != 0 and sy[0] != 0, "the pair must straddle the corner of the box"
+    path = tmp_path / "periodic.h5"
+    resumed_from.save(path)
+    with h5py.File(path) as h:
+        assert h["sim/shift_x"][0] == sx[0] * box.lx and h["sim/shift_y"][0] == sy[0] * box.ly
+    resumed = adem.Simulation.load(path)
+    for got, want in zip(resumed._pairs, resumed_from._pairs):
+        np.testing.assert_array_equal(got, want)
+        assert got.dtype == want.dtype
+    resumed.run(180)
+    assert np.array_equal(resumed.state.positions, straight.state.positions)
+    assert np.array_equal(resumed.state.velocities, straight.state.velocities)
+    assert np.array_equal(resumed.state.angular_velocities, straight.state.angular_velocities)
 
 
 def test_unwrapped_positions_of_a_drifting_bond_are_continuous_across_boundaries():
