@@ -5,13 +5,9 @@ is sorted by its first grain i (< j), and the grains are sorted in space, so pai
 only touches grains from its first i upwards.  Chunk c owns the grains
 [owner_end[c−1], owner_end[c]) and adds forces straight into f and t there; a force on a
 grain j ≥ owner_end[c] (a few layers of grains past its end) goes into the chunk's own
-halo buffer instead, and finish_deferred adds the halos in chunk order.  So every array
+halo buffer instead, and the per-grain pass adds the halos in chunk order.  So every array
 element has one writer and the result is bitwise the same for a given input and chunk
 count, however the threads are scheduled.
-
-A step is one parallel pass over the pairs (pair_forces), which also gives every grain
-whose forces are complete its second half kick and the next step's first half kick and
-drift, and a short pass (finish_deferred) for the grains next to a chunk boundary.
 
 The pair pass (pair_forces) runs the contact law over blocks of BLOCK pairs as SIMD code
 (4 pairs per AVX2 instruction), into a scratch, and then adds the block's results into the
@@ -89,6 +85,9 @@ N_ACC = 12
 _N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, spare
 
 
+# The per-grain passes work on the N×3 arrays as flat views (element 3i + k), which
+# compiles to much tighter code than 2-D indexing.
+
 @njit(cache=True, inline="always")
 def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2):
     """First half kick and drift of grain i, then f, t reset for the next force
@@ -99,31 +98,15 @@ def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2):
     ii = inv_i[i] * hdt
     d2 = 0.0
     for k in range(3):
-        v[i, k] += f[i, k] * im
-        w[i, k] += t[i, k] * ii
-        x[i, k] += v[i, k] * dt
-        d = x[i, k] - x_ref[i, k]
+        a = 3 * i + k
+        v[a] += f[a] * im
+        w[a] += t[a] * ii
+        x[a] += v[a] * dt
+        d = x[a] - x_ref[a]
         d2 += d * d
-        f[i, k] = f_ext[i, k]
-        t[i, k] = 0.0
+        f[a] = f_ext[a]
+        t[a] = 0.0
     return 1 if d2 > limit2 else 0
-
-
-@njit(cache=True, inline="always")
-def _finish_grain(i, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next):
-    """Second half kick of grain i, and its stability load norm_i · Σ_contacts (norm_i +
-    norm_j) (contact.stability_loads) from this evaluation's contacts; returns 1 if its
-    force or torque is not finite, else 0."""
-    load[i] = norm[i] * load_next[i]
-    load_next[i] = 0.0
-    im = inv_m[i] * hdt
-    ii = inv_i[i] * hdt
-    zero = 0.0  # x − x is 0 exactly for finite x, NaN for ±inf and NaN
-    for k in range(3):
-        zero += (f[i, k] - f[i, k]) + (t[i, k] - t[i, k])
-        v[i, k] += f[i, k] * im
-        w[i, k] += t[i, k] * ii
-    return 0 if zero == 0.0 else 1
 
 
 @njit(cache=True, parallel=True)
@@ -132,10 +115,12 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts):
     how many grains have moved more than √limit2 [m] since the neighbour list was built."""
     n = x.shape[0]
     nch = counts.shape[0]
+    xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
+    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
     for c in prange(nch):
         moved = 0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2)
+            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, limit2)
         counts[c, 1] = moved
     return counts[:, 1].sum()
 
@@ -167,22 +152,13 @@ def memory_rows(n_pairs: int) -> np.ndarray:
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, dt, drift, f_ext, inv_m, inv_i, x_ref,
-                limit2, counts):
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
     largest δ − overlap_limit · min(R_i, R_j), positive when exceeded).  Each contact also
     adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the
-    stability loads of the next evaluation are made.
-
-    Fused with it, the per-grain pass: as soon as a grain's forces are complete (all pairs
-    with first grain ≤ it are done, the pairs being sorted by i), it gets its second half
-    kick (_finish_grain, with dt) and, with ``drift``, the next step's first half kick and
-    drift (_kick_drift_grain), while its data are still in the cache.  The first
-    halo-length grains of chunks c ≥ 1 are left for finish_deferred: they may take forces
-    from chunk c − 1's halo, and chunk c − 1 reads them.  Per chunk, the non-finite and
-    moved grains are counted into ``counts``.
+    per-grain pass makes the stability loads of the next evaluation.
 
     The pair memory of the last evaluation is read from memory[cur] and the new one written
     to memory[1 − cur] (the caller flips ``cur``).  Every row is handed to the loop as an
@@ -207,13 +183,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                         _scratch_row(scratch, 11, nch))
     s12, s13, s14, s15 = (_scratch_row(scratch, 12, nch), _scratch_row(scratch, 13, nch),
                           _scratch_row(scratch, 14, nch), _scratch_row(scratch, 15, nch))
-    halo = halo_f.shape[1]
-    hdt = 0.5 * dt
     for c in prange(nch):
         end = owner_end[c]
-        done = min(end, owner_end[c - 1] + halo) if c > 0 else 0  # grains below: finished or deferred
-        bad = 0
-        moved = 0
         e_el = 0.0
         e_ad = 0.0
         p_n = 0.0
@@ -316,18 +287,6 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 n_contact += 1
                 ov_max = max(ov_max, delta)
                 excess_max = max(excess_max, delta - overlap_limit * min(radius[i], radius[j]))
-            complete = pi[k1] if k1 < bounds[c + 1] else end  # grains below it have all their forces
-            for g in range(done, complete):
-                bad += _finish_grain(g, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next)
-                if drift:
-                    moved += _kick_drift_grain(g, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2)
-            done = max(done, complete)
-        for g in range(done, end):  # grains after the chunk's last pair, or of a chunk without pairs
-            bad += _finish_grain(g, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next)
-            if drift:
-                moved += _kick_drift_grain(g, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2)
-        counts[c, 0] = bad
-        counts[c, 1] = moved
         chunk_acc[c, 0] = p_n
         chunk_acc[c, 1] = p_s
         chunk_acc[c, 2] = p_r
@@ -360,25 +319,59 @@ def _add_halos(f, t, load_next, owner_end, halo_f, halo_t):
             halo_f[c, o, 3] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _finish_grain(i, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next):
+    """Second half kick of grain i (flat N×3 arrays), and its stability load
+    norm_i · Σ_contacts (norm_i + norm_j) (contact.stability_loads) from this evaluation's
+    contacts; returns 1 if its force or torque is not finite, else 0."""
+    load[i] = norm[i] * load_next[i]
+    load_next[i] = 0.0
+    im = inv_m[i] * hdt
+    ii = inv_i[i] * hdt
+    zero = 0.0  # x − x is 0 exactly for finite x, NaN for ±inf and NaN
+    for k in range(3):
+        a = 3 * i + k
+        zero += (f[a] - f[a]) + (t[a] - t[a])
+        v[a] += f[a] * im
+        w[a] += t[a] * ii
+    return 0 if zero == 0.0 else 1
+
+
 @njit(cache=True, parallel=True)
-def finish_deferred(dt, drift, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, owner_end, halo_f,
-                    halo_t, limit2, counts):
-    """After pair_forces: add the halos, then finish the grains it left (the first
-    halo-length grains of chunks c ≥ 1) as it finishes the others.  Returns (non-finite
-    grains, grains moved more than √limit2 [m] since the list was built) of the whole
-    evaluation."""
+def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t, counts):
+    """Complete the forces with the halos and give the second half kick.  Returns the
+    number of grains with a non-finite force or torque."""
     _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
-    halo = halo_f.shape[1]
-    hdt = 0.5 * dt
-    for c in prange(1, counts.shape[0]):
+    n = v.shape[0]
+    nch = counts.shape[0]
+    vf, wf, ff, tf = v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
+    for c in prange(nch):
+        bad = 0
+        for i in range(c * n // nch, (c + 1) * n // nch):
+            bad += _finish_grain(i, 0.5 * dt, vf, wf, ff, tf, inv_m, inv_i, norm, load, load_next)
+        counts[c, 0] = bad
+    return counts[:, 0].sum()
+
+
+@njit(cache=True, parallel=True)
+def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, owner_end, halo_f,
+                      halo_t, limit2, counts):
+    """One pass that ends a step and starts the next: halos, second half kick, first half
+    kick, drift (the arithmetic of finish_kick followed by kick_drift).  Returns
+    (non-finite grains, grains moved more than √limit2 [m] since the list was built)."""
+    _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
+    n = x.shape[0]
+    nch = counts.shape[0]
+    xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
+    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
+    for c in prange(nch):
         bad = 0
         moved = 0
-        for g in range(owner_end[c - 1], min(owner_end[c], owner_end[c - 1] + halo)):
-            bad += _finish_grain(g, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next)
-            if drift:
-                moved += _kick_drift_grain(g, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2)
-        counts[c, 0] += bad
-        counts[c, 1] += moved
+        for i in range(c * n // nch, (c + 1) * n // nch):
+            bad += _finish_grain(i, 0.5 * dt, vf, wf, ff, tf, inv_m, inv_i, norm, load, load_next)
+            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, limit2)
+        counts[c, 0] = bad
+        counts[c, 1] = moved
     return counts[:, 0].sum(), counts[:, 1].sum()
 
 
@@ -408,14 +401,12 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, lx, 
     evaluation (pair_forces), flipped here."""
     f[:] = f_ext
     t[:] = 0.0
-    zero = np.zeros(v.shape[0])  # (no kick: the finishing pass runs with dt = 0 and no drift)
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, 0.0, False, f_ext, zero, zero, x, 0.0,
-                counts)
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit)
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
-    return finish_deferred(0.0, False, x, v, w, f, t, f_ext, zero, zero, x, norm, load, load_next, owner_end, halo_f,
-                           halo_t, 0.0, counts)[0]
+    zero = np.zeros(v.shape[0])
+    return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t, counts)
 
 
 @njit(cache=True)
@@ -439,20 +430,23 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
         if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts) > 0 or force_rebuild:
             return 0, NEEDS_REBUILD
     for s in range(nsteps):
-        drift = s < nsteps - 1  # the last step ends with its second half kick
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next,
-                    f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, dt, drift, f_ext, inv_m, inv_i,
-                    x_ref, limit2, counts)
+        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load,
+                    load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit)
         cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
             return s, UNSTABLE_OVERLAP
-        bad, moved = finish_deferred(dt, drift, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next,
-                                     owner_end, halo_f, halo_t, limit2, counts)
-        if bad > 0:
-            return s, UNSTABLE_NONFINITE
-        if drift and (force_rebuild or moved > 0):
-            return s + 1, NEEDS_REBUILD
+        if s == nsteps - 1:
+            if finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t,
+                           counts) > 0:
+                return s, UNSTABLE_NONFINITE
+        else:
+            bad, moved = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next,
+                                           owner_end, halo_f, halo_t, limit2, counts)
+            if bad > 0:
+                return s, UNSTABLE_NONFINITE
+            if force_rebuild or moved > 0:
+                return s + 1, NEEDS_REBUILD
     return nsteps, OK
 
 
