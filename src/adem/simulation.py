@@ -183,6 +183,10 @@ class Simulation:
         units of the box (int8), the box lengths lx, ly [m]."""
         return (*self._pairs, self.state.box.lx, self.state.box.ly)
 
+    def _pair_shifts(self) -> tuple:
+        """The periodic shifts (x, y) of every listed pair's j [m]."""
+        return self._pairs[2] * self.state.box.lx, self._pairs[3] * self.state.box.ly
+
     def _start_loads(self) -> None:
         """Each grain's friction norm and the stability loads of its present contacts (the
         engine updates them at every force evaluation), for the limited friction."""
@@ -220,10 +224,11 @@ class Simulation:
     def _pair_overlaps(self) -> np.ndarray:
         """δ = R_i + R_j − |x_j − x_i| (minimum image) of every listed pair [m] (NumPy)."""
         g = self._g
-        pi, pj, sx, sy = self._pairs
+        pi, pj = self._pairs[:2]
         d = g.x[pj] - g.x[pi]
-        d[:, 0] += sx * self.state.box.lx
-        d[:, 1] += sy * self.state.box.ly
+        sx, sy = self._pair_shifts()
+        d[:, 0] += sx
+        d[:, 1] += sy
         return g.radii[pi] + g.radii[pj] - np.linalg.norm(d, axis=1)
 
     def _check_initial_overlaps(self, fraction: float) -> None:
@@ -386,9 +391,8 @@ class Simulation:
                               ("pair_memory", self._memory[self._cur[0]].T),
                               ("stability_load", self._g.load)):
                 h.create_dataset(f"sim/{name}", data=arr)
-            pi, pj, sx, sy = self._pairs  # the shifts saved in m, as files before int8 shifts had them
-            for name, arr in (("pair_i", pi), ("pair_j", pj), ("shift_x", sx * self.state.box.lx),
-                              ("shift_y", sy * self.state.box.ly)):
+            # the shifts saved in m, as files before int8 shifts had them
+            for name, arr in zip(("pair_i", "pair_j", "shift_x", "shift_y"), (*self._pairs[:2], *self._pair_shifts())):
                 h.create_dataset(f"sim/{name}", data=arr)
             h.attrs["material"] = repr(self.material.to_dict())
             for name in ("dt", "skin", "threads", "n_chunks", "lever_arm", "friction", "max_overlap", "step",
