@@ -158,6 +158,25 @@ def test_huge_time_step_raises_simulation_unstable_and_keeps_the_last_good_state
     assert "step 11 " in str(info.value) and "restored to step 5" in str(info.value)
 
 
+def test_a_run_restored_after_an_instability_goes_on_as_if_it_had_never_failed():
+    """The impact squeezes a contact past 0.002 R between steps 450 and 500: that run stops,
+    and from the restored step 450 the simulation (state, pair memory, energy books) goes
+    on bit for bit like one that never went past it."""
+    failing = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=2, max_overlap=0.002)
+    clean = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=2, max_overlap=0.002)
+    failing.run(450)
+    clean.run(450)
+    with pytest.raises(adem.SimulationUnstable) as info:
+        failing.run(100)
+    assert failing.step == 450
+    failed_at = int(str(info.value).split("at step ")[1].split()[0])
+    assert 460 < failed_at <= 500
+    failing.run(failed_at - 451)
+    clean.run(failed_at - 451)
+    assert failing.observables()["dissipated"] > 1e-20  # the contacts' memory was in use
+    _assert_bitwise(failing, clean)
+
+
 @pytest.mark.parametrize("speed, max_overlap", [(1000.0, 0.2), (3000.0, 0.5)])
 def test_grains_shot_at_each_other_raise_simulation_unstable(speed, max_overlap):
     """At 1000 m/s Hertz + damping stop the pair at δ ≈ 0.45 R (< the default limit 0.5 R,

@@ -15,7 +15,7 @@ import numba
 import numpy as np
 
 from . import __version__
-from .engine import cpu, neighbors
+from .engine import cpu, neighbors, reorder
 from .model import contact
 from .model.material import Material, equilibrium_overlap
 from .state import State
@@ -339,16 +339,17 @@ class Simulation:
 
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
-                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t), memory=self._memory.copy(),
-                    cur=self._cur.copy(), step=self.step)
+                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t),
+                    memory=self._memory[self._cur[0]].copy(), cur=self._cur.copy(), step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
         self._g = snap["grains"]
         self._acc[:] = snap["acc"]
         self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
         self._bounds, self._owner_end, self._halo_f, self._halo_t = snap["chunks"]
-        self._memory = snap["memory"]
         self._cur[:] = snap["cur"]
+        self._memory = cpu.memory_rows(snap["memory"].shape[1])  # the other set is written before it is read
+        self._memory[self._cur[0]] = snap["memory"]
         self.step = snap["step"]
         self._g.pull(self.state, self.forces, self.torques)
         self._halo_f[:] = 0.0
@@ -481,29 +482,30 @@ class _Grains:
         for name in self._ARRAYS:
             setattr(self, name, getattr(self, name)[perm])
 
+    # What the kernels and a neighbour rebuild change in place; the other arrays are only
+    # ever replaced (permute, Simulation._start_loads), never written into.
+    _CHANGED_IN_PLACE = ("x", "v", "w", "images", "f", "t", "load", "load_next")
+
     def copy(self) -> "_Grains":
+        """A copy that owns the arrays the engine changes in place and shares the others."""
         new = _Grains.__new__(_Grains)
         for name in self._ARRAYS:
-            setattr(new, name, getattr(self, name).copy())
+            a = getattr(self, name)
+            setattr(new, name, a.copy() if name in self._CHANGED_IN_PLACE else a)
         return new
 
     def pull(self, state: State, forces, torques) -> None:
         """Write the engine's arrays back into the user's order."""
-        o = self.order
-        state.positions[o] = self.x
-        state.velocities[o] = self.v
-        state.angular_velocities[o] = self.w
-        state.images[o] = self.images
-        forces[o] = self.f
-        torques[o] = self.t
+        for user, mine in ((state.positions, self.x), (state.velocities, self.v), (state.angular_velocities, self.w),
+                           (state.images, self.images), (forces, self.f), (torques, self.t)):
+            reorder.scatter_rows(user, self.order, mine)
 
     def differs(self, state: State, f_ext) -> bool:
         """Whether the user's arrays no longer match the engine's."""
-        o = self.order
         pairs = ((state.positions, self.x), (state.velocities, self.v), (state.angular_velocities, self.w),
                  (state.images, self.images), (state.radii, self.radii), (state.densities, self.densities),
                  (state.immobile, self.immobile), (f_ext, self.f_ext))
-        return not all(np.array_equal(user[o], mine) for user, mine in pairs)
+        return not all(reorder.rows_match(user, self.order, mine) for user, mine in pairs)
 
 
 def _progress_bar(total: int, dt: float):
