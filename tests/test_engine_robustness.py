@@ -199,3 +199,32 @@ def test_energy_gaining_integration_at_too_large_a_time_step_is_refused():
         k0 = sim.observables()["kinetic"]
         sim.run(5000)
         assert sim.observables()["kinetic"] < 2 * k0  # reached only if nothing was raised
+
+
+def _rechunked(sim, n_chunks):
+    """The simulation with its pairs split into ``n_chunks`` work chunks (an engine
+    internal: normally one per thread), so that chunks are shorter than a pair's reach."""
+    sim.n_chunks = n_chunks
+    sim._chunk_acc = np.zeros((n_chunks, adem.engine.cpu._N_CHUNK_ACC))
+    sim._scratch = adem.engine.cpu.scratch_buffer(n_chunks)
+    sim._counts = np.zeros((n_chunks, 2), dtype=np.int64)
+    sim._chunk_pairs()
+    return sim
+
+
+@pytest.mark.parametrize("n_chunks", [2, 5, 13])
+def test_many_short_work_chunks_give_the_one_chunk_trajectory(n_chunks):
+    """With 13 chunks of ~4 grains a pair reaches over several chunks (its force goes to a
+    halo, its partner is drifted by a chunk further on): the run through the wall impact,
+    with its rebuilds, still follows the one-chunk run to round-off."""
+    one = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=1)
+    many = _rechunked(adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=1), n_chunks)
+    assert many._reach > len(many.state) // n_chunks or n_chunks == 2
+    one.run(1500)
+    many.run(1500)
+    assert many.rebuilds == one.rebuilds > 1
+    scale = np.abs(one.state.positions).max()
+    assert np.abs(many.state.positions - one.state.positions).max() < 1e-12 * scale
+    v_scale = np.abs(one.state.velocities).max()
+    assert np.abs(many.state.velocities - one.state.velocities).max() < 1e-9 * v_scale
+    assert math.isclose(many.observables()["dissipated"], one.observables()["dissipated"], rel_tol=1e-9)

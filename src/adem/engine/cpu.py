@@ -5,9 +5,11 @@ is sorted by its first grain i (< j), and the grains are sorted in space, so pai
 only touches grains from its first i upwards.  Chunk c owns the grains
 [owner_end[c−1], owner_end[c]) and adds forces straight into f and t there; a force on a
 grain j ≥ owner_end[c] (a few layers of grains past its end) goes into the chunk's own
-halo buffer instead, and the per-grain pass adds the halos in chunk order.  So every array
-element has one writer and the result is bitwise the same for a given input and chunk
-count, however the threads are scheduled.
+halo buffer instead, and the halos are added in chunk order before the grains' second
+half kick.  So every array element has one writer and the result is bitwise the same for
+a given input and chunk count, however the threads are scheduled.  After a run's first
+step, the pair pass also ends each grain's previous step just before its pairs need it
+(pair_forces with ``finish``), so a step sweeps the grains once.
 
 The pair pass (pair_forces) runs the contact law over blocks of BLOCK pairs as SIMD code
 (4 pairs per AVX2 instruction), into a scratch, and then adds the block's results into the
@@ -150,9 +152,22 @@ def memory_rows(n_pairs: int) -> np.ndarray:
     return np.zeros((2, contact.N_MEMORY, n_pairs), dtype=contact.MEMORY_DTYPE)
 
 
+@njit(cache=True, inline="always")
+def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, limit2):
+    """_finish_grain then _kick_drift_grain for grains g0 … g1 − 1 (flat N×3 arrays):
+    the end of one step and the start of the next.  Returns (non-finite, moved) counts."""
+    bad = 0
+    moved = 0
+    for i in range(g0, g1):
+        bad += _finish_grain(i, 0.5 * dt, v, w, f, t, inv_m, inv_i, norm, load, load_next)
+        moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2)
+    return bad, moved
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit):
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
+                finish, dt, f_ext, inv_m, inv_i, x_ref, limit2, reach, counts):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
@@ -166,8 +181,32 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     its arrays marked as not aliased, and the contact law over a block runs as SIMD code.
     ``scratch`` (scratch_buffer) holds a block's results until they are added into the
     grains, in pair order (so the sums are bitwise those of a scalar loop).
+
+    With ``finish``, f and t hold instead the last evaluation's forces, without the halos,
+    and the pass also ends that step and starts this one for every grain (halos, second
+    half kick, first half kick, drift: _finish_grains), each just before the first block
+    of pairs that reads it (up to the block's largest j).  A partner is then still in the
+    cache from its drift when its pairs come, instead of being fetched from main memory
+    once more (in a wide body the partners lie about a z-layer ahead).  Every pair has
+    j − i < ``reach``, so the grains a chunk's pairs read past its end are the next
+    chunks' first ``reach``: each chunk ends those in a first parallel loop.
+    Returns (grains with a non-finite force, grains moved more than √limit2 [m] since the
+    list was built); the second needs a rebuild, and the forces evaluated on the old
+    list must be dropped (discard_forces).  Without ``finish``: (0, 0).
     """
     nch = bounds.shape[0] - 1
+    # flat views (element 3i + k) of the N×3 arrays: no other view of them enters the loops,
+    # which Numba compiles as if no two arrays alias
+    xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
+    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
+    if finish:
+        _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
+        for c in prange(nch):
+            g0 = 0 if c == 0 else owner_end[c - 1]
+            first_bad, first_moved = _finish_grains(g0, min(g0 + reach, owner_end[c]), dt, xf, vf, wf, ff, tf, ef,
+                                                    inv_m, inv_i, rf, norm, load, load_next, limit2)
+            counts[c, 0] = first_bad
+            counts[c, 1] = first_moved
     # the law's parameters as a tuple of floats (an array handed to it would count as an alias)
     q = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
     wall = immobile.view(np.uint8)  # (an element of a bool array would count as an alias too)
@@ -185,6 +224,9 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                           _scratch_row(scratch, 14, nch), _scratch_row(scratch, 15, nch))
     for c in prange(nch):
         end = owner_end[c]
+        done = min((0 if c == 0 else owner_end[c - 1]) + reach, end)  # grains finished so far
+        bad = 0
+        moved = 0
         e_el = 0.0
         e_ad = 0.0
         p_n = 0.0
@@ -199,14 +241,27 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         excess_max = -np.inf
         for k0 in range(bounds[c], bounds[c + 1], BLOCK):
             k1 = min(k0 + BLOCK, bounds[c + 1])
+            if finish:
+                need = done
+                for k in range(k0, k1):
+                    need = max(need, pj[k] + 1)
+                need = min(need, end)
+                if need > done:
+                    nb, nm = _finish_grains(done, need, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, norm, load,
+                                            load_next, limit2)
+                    bad += nb
+                    moved += nm
+                    done = need
             base = c * N_SCRATCH * BLOCK - k0
             for k in range(k0, k1):  # the contact law, SIMD
                 i = pi[k]
                 j = pj[k]
-                r = _pair(x[j, 0] + sx[k] * lx - x[i, 0], x[j, 1] + sy[k] * ly - x[i, 1], x[j, 2] - x[i, 2],
-                             radius[i], radius[j], v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                             w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], q,
-                             (m0[k], m1[k], m2[k], m3[k], m4[k], m5[k], m6[k], m7[k], m8[k]), load[i], load[j])
+                a = 3 * i
+                b = 3 * j
+                r = _pair(xf[b] + sx[k] * lx - xf[a], xf[b + 1] + sy[k] * ly - xf[a + 1], xf[b + 2] - xf[a + 2],
+                          radius[i], radius[j], vf[a], vf[a + 1], vf[a + 2], vf[b], vf[b + 1], vf[b + 2],
+                          wf[a], wf[a + 1], wf[a + 2], wf[b], wf[b + 1], wf[b + 2], q,
+                          (m0[k], m1[k], m2[k], m3[k], m4[k], m5[k], m6[k], m7[k], m8[k]), load[i], load[j])
                 o = base + k
                 s0[o] = r[0]
                 s1[o] = r[1]
@@ -247,23 +302,25 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 fx = s0[o]
                 fy = s1[o]
                 fz = s2[o]
-                f[i, 0] += fx
-                f[i, 1] += fy
-                f[i, 2] += fz
-                t[i, 0] += s3[o]
-                t[i, 1] += s4[o]
-                t[i, 2] += s5[o]
+                a = 3 * i
+                ff[a] += fx
+                ff[a + 1] += fy
+                ff[a + 2] += fz
+                tf[a] += s3[o]
+                tf[a + 1] += s4[o]
+                tf[a + 2] += s5[o]
                 weight = norm[i] + norm[j]
                 load_next[i] += weight
                 # j is this chunk's: write it directly, else into the halo.  (Written out twice:
                 # picking the target array into a variable would count as an alias, above.)
                 if j < end:
-                    f[j, 0] -= fx
-                    f[j, 1] -= fy
-                    f[j, 2] -= fz
-                    t[j, 0] += s6[o]
-                    t[j, 1] += s7[o]
-                    t[j, 2] += s8[o]
+                    b = 3 * j
+                    ff[b] -= fx
+                    ff[b + 1] -= fy
+                    ff[b + 2] -= fz
+                    tf[b] += s6[o]
+                    tf[b + 1] += s7[o]
+                    tf[b + 2] += s8[o]
                     load_next[j] += weight
                 else:
                     h = j - end
@@ -299,6 +356,14 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         chunk_acc[c, 9] = n_contact
         chunk_acc[c, 10] = ov_max
         chunk_acc[c, 11] = excess_max
+        if finish:
+            nb, nm = _finish_grains(done, end, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, norm, load, load_next,
+                                    limit2)
+            counts[c, 0] += bad + nb
+            counts[c, 1] += moved + nm
+    if finish:
+        return counts[:, 0].sum(), counts[:, 1].sum()
+    return 0, 0
 
 
 @njit(cache=True)
@@ -353,26 +418,15 @@ def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, 
     return counts[:, 0].sum()
 
 
-@njit(cache=True, parallel=True)
-def finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, owner_end, halo_f,
-                      halo_t, limit2, counts):
-    """One pass that ends a step and starts the next: halos, second half kick, first half
-    kick, drift (the arithmetic of finish_kick followed by kick_drift).  Returns
-    (non-finite grains, grains moved more than √limit2 [m] since the list was built)."""
-    _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
-    n = x.shape[0]
-    nch = counts.shape[0]
-    xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
-    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
-    for c in prange(nch):
-        bad = 0
-        moved = 0
-        for i in range(c * n // nch, (c + 1) * n // nch):
-            bad += _finish_grain(i, 0.5 * dt, vf, wf, ff, tf, inv_m, inv_i, norm, load, load_next)
-            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, limit2)
-        counts[c, 0] = bad
-        counts[c, 1] = moved
-    return counts[:, 0].sum(), counts[:, 1].sum()
+@njit(cache=True)
+def discard_forces(f, t, f_ext, load_next, halo_f, halo_t):
+    """Drop a force evaluation: f, t back to the external forces and zero torques, no
+    stability-load sums, empty halos."""
+    f[:] = f_ext
+    t[:] = 0.0
+    load_next[:] = 0.0
+    halo_f[:] = 0.0
+    halo_t[:] = 0.0
 
 
 @njit(cache=True)
@@ -401,18 +455,19 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, lx, 
     evaluation (pair_forces), flipped here."""
     f[:] = f_ext
     t[:] = 0.0
+    zero = np.zeros(v.shape[0])
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit)
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, 0.0, f_ext, zero, zero, x, 0.0,
+                1, counts)
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
-    zero = np.zeros(v.shape[0])
     return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t, counts)
 
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, owner_end, halo_f,
-            halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
+            x_ref, half_skin, pi, pj, sx, sy, lx, ly, bounds, reach, p, memory, cur, norm, load, load_next, owner_end,
+            halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
     On entry f, t hold the forces of the last evaluation, or (resume=True) the step has
@@ -422,6 +477,10 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
     step's force evaluation.  With an UNSTABLE status (overlap beyond overlap_limit ·
     min(R_i, R_j), or a non-finite force) the state is suspect and the caller restores its
     last good copy.  ``cur`` (1,): the pair memory set of the last evaluation (pair_forces).
+    ``reach``: every listed pair has j − i < reach (pair_chunks).
+
+    After the first, each step's force evaluation also ends the step before it
+    (pair_forces with ``finish``).
     """
     limit2 = half_skin * half_skin
     if nsteps == 0:
@@ -429,9 +488,10 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
     if not resume:
         if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts) > 0 or force_rebuild:
             return 0, NEEDS_REBUILD
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, dt, f_ext, inv_m, inv_i, x_ref,
+                limit2, reach, counts)
     for s in range(nsteps):
-        pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load,
-                    load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit)
         cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
         if acc[OVERLAP_EXCESS] > 0.0:
@@ -440,13 +500,15 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
             if finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t,
                            counts) > 0:
                 return s, UNSTABLE_NONFINITE
-        else:
-            bad, moved = finish_kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next,
-                                           owner_end, halo_f, halo_t, limit2, counts)
-            if bad > 0:
-                return s, UNSTABLE_NONFINITE
-            if force_rebuild or moved > 0:
-                return s + 1, NEEDS_REBUILD
+            return nsteps, OK
+        bad, moved = pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm,
+                                 load, load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
+                                 True, dt, f_ext, inv_m, inv_i, x_ref, limit2, reach, counts)
+        if bad > 0:
+            return s, UNSTABLE_NONFINITE
+        if force_rebuild or moved > 0:  # the list may miss a pair: evaluate step s + 1 again after the rebuild
+            discard_forces(f, t, f_ext, load_next, halo_f, halo_t)
+            return s + 1, NEEDS_REBUILD
     return nsteps, OK
 
 
@@ -481,9 +543,10 @@ def kinetic_energies(v, w, masses, inertia):
 
 def pair_chunks(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int, n_chunks: int):
     """Split a pair list sorted by its first grain into ``n_chunks`` pieces of about equal
-    size that start at a new first grain.  Returns (bounds, owner_end, halo length): chunk c
-    holds pairs bounds[c]..bounds[c+1], writes grains below owner_end[c] directly and the
-    grains owner_end[c] … owner_end[c] + halo − 1 into its halo buffer."""
+    size that start at a new first grain.  Returns (bounds, owner_end, halo length, reach):
+    chunk c holds pairs bounds[c]..bounds[c+1], writes grains below owner_end[c] directly
+    and the grains owner_end[c] … owner_end[c] + halo − 1 into its halo buffer; every pair
+    has j − i < reach."""
     n_pairs = len(pair_i)
     bounds = (np.arange(n_chunks + 1, dtype=np.int64) * n_pairs) // n_chunks
     if n_pairs:
@@ -496,4 +559,5 @@ def pair_chunks(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int, n_chunks:
             owner_end[c] = pair_i[bounds[c + 1]]
         if bounds[c + 1] > bounds[c]:
             halo = max(halo, int(pair_j[bounds[c]:bounds[c + 1]].max()) - int(owner_end[c]) + 1)
-    return bounds, owner_end, max(halo, 0)
+    reach = int((pair_j.astype(np.int64) - pair_i).max()) + 1 if n_pairs else 1
+    return bounds, owner_end, max(halo, 0), reach
