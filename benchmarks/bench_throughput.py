@@ -762,6 +762,12 @@ def scaling(args) -> None:
               f"{'n/a' if mem is None else f'{mem:.0f}':>20}")
     print("  arrays: NumPy arrays held by the Simulation; RSS Δ: resident memory after the run minus before "
           "the Simulation was made; peak RSS Δ: the same for the peak (neighbour-list rebuild temporaries)")
+    for order in dict.fromkeys(r["order"] for r in rows):
+        mine = sorted((r for r in rows if r["order"] == order), key=lambda r: r["atoms"])
+        if len(mine) > 1:
+            costs = [r["ns_per_grain_step"] for r in mine]
+            print(f"  {order}: the largest body costs {costs[-1] / costs[0]:.2f}× the smallest per grain-step, "
+                  f"the dearest {max(costs) / min(costs):.2f}× the cheapest (issue 2 asks for within 1.30×)")
     if any(r["cpu_use_percent"] < 90.0 for r in rows):
         print("  WARNING: rows with CPU use < 90 % were slowed by other processes")
     if any(r["fallback"] for r in rows):
