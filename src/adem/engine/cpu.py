@@ -87,8 +87,8 @@ N_ACC = 12
 _N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, spare
 
 
-# The per-grain passes work on the N×3 arrays as flat views (element 3i + k), which
-# compiles to much tighter code than 2-D indexing.
+# The per-grain work uses the N×3 arrays as flat views (element 3i + k), which compiles
+# to much tighter code than 2-D indexing.
 
 @njit(cache=True, inline="always")
 def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2):
@@ -172,8 +172,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
     largest δ − overlap_limit · min(R_i, R_j), positive when exceeded).  Each contact also
-    adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the
-    per-grain pass makes the stability loads of the next evaluation.
+    adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the end of
+    the step (_finish_grain) makes the stability loads of the next evaluation.
 
     The pair memory of the last evaluation is read from memory[cur] and the new one written
     to memory[1 − cur] (the caller flips ``cur``).  Every row is handed to the loop as an
