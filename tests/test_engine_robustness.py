@@ -203,7 +203,7 @@ def test_energy_gaining_integration_at_too_large_a_time_step_is_refused():
 
 def _rechunked(sim, n_chunks):
     """The simulation with its pairs split into ``n_chunks`` work chunks (an engine
-    internal: normally one per thread), so that chunks are shorter than a pair's reach."""
+    internal: normally one per thread), so that chunks are shorter than a pair's span."""
     sim.n_chunks = n_chunks
     sim._chunk_acc = np.zeros((n_chunks, adem.engine.cpu._N_CHUNK_ACC))
     sim._scratch = adem.engine.cpu.scratch_buffer(n_chunks)
@@ -219,7 +219,7 @@ def test_many_short_work_chunks_give_the_one_chunk_trajectory(n_chunks):
     with its rebuilds, still follows the one-chunk run to round-off."""
     one = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=1)
     many = _rechunked(adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=1), n_chunks)
-    assert many._reach > len(many.state) // n_chunks or n_chunks == 2
+    assert np.any(many._reached > many._owner_end) or n_chunks == 2  # a chunk's pairs reach past the next chunk
     one.run(1500)
     many.run(1500)
     assert many.rebuilds == one.rebuilds > 1

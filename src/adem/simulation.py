@@ -199,7 +199,7 @@ class Simulation:
 
     def _chunk_pairs(self) -> None:
         """Split the pair list into the work chunks, with their halo buffers."""
-        self._bounds, self._owner_end, halo, self._reach = cpu.pair_chunks(self._pairs[0], self._pairs[1],
+        self._bounds, self._owner_end, halo, self._reached = cpu.pair_chunks(self._pairs[0], self._pairs[1],
                                                                            len(self.state), self.n_chunks)
         self._halo_f = np.zeros((self.n_chunks, halo, 4))  # force (3) and stability load
         self._halo_t = np.zeros((self.n_chunks, halo, 3))
@@ -319,8 +319,8 @@ class Simulation:
             completed, status = cpu.advance(
                 nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
                 g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
-                self._reach, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end, self._halo_f,
-                self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
+                self._reached, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end,
+                self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:
@@ -339,14 +339,14 @@ class Simulation:
 
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
-                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reach),
+                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reached),
                     memory=self._memory[self._cur[0]].copy(), cur=self._cur.copy(), step=self.step)
 
     def _restore_snapshot(self, snap: dict) -> None:
         self._g = snap["grains"]
         self._acc[:] = snap["acc"]
         self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
-        self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reach = snap["chunks"]
+        self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reached = snap["chunks"]
         self._cur[:] = snap["cur"]
         self._memory = cpu.memory_rows(snap["memory"].shape[1])  # the other set is written before it is read
         self._memory[self._cur[0]] = snap["memory"]

@@ -167,7 +167,7 @@ def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, 
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, f,
                 t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
-                finish, dt, f_ext, inv_m, inv_i, x_ref, limit2, reach, counts):
+                finish, dt, f_ext, inv_m, inv_i, x_ref, limit2, reached, counts):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
@@ -187,9 +187,9 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     half kick, first half kick, drift: _finish_grains), each just before the first block
     of pairs that reads it (up to the block's largest j).  A partner is then still in the
     cache from its drift when its pairs come, instead of being fetched from main memory
-    once more (in a wide body the partners lie about a z-layer ahead).  Every pair has
-    j − i < ``reach``, so the grains a chunk's pairs read past its end are the next
-    chunks' first ``reach``: each chunk ends those in a first parallel loop.
+    once more (in a wide body the partners lie about a z-layer ahead).  The pairs of the
+    chunks before c read chunk c's grains below ``reached[c]`` (pair_chunks): each chunk
+    ends those in a first parallel loop.
     Returns (grains with a non-finite force, grains moved more than √limit2 [m] since the
     list was built); the second needs a rebuild, and the forces evaluated on the old
     list must be dropped (discard_forces).  Without ``finish``: (0, 0).
@@ -203,7 +203,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
         for c in prange(nch):
             g0 = 0 if c == 0 else owner_end[c - 1]
-            first_bad, first_moved = _finish_grains(g0, min(g0 + reach, owner_end[c]), dt, xf, vf, wf, ff, tf, ef,
+            first_bad, first_moved = _finish_grains(g0, min(reached[c], owner_end[c]), dt, xf, vf, wf, ff, tf, ef,
                                                     inv_m, inv_i, rf, norm, load, load_next, limit2)
             counts[c, 0] = first_bad
             counts[c, 1] = first_moved
@@ -224,7 +224,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                           _scratch_row(scratch, 14, nch), _scratch_row(scratch, 15, nch))
     for c in prange(nch):
         end = owner_end[c]
-        done = min((0 if c == 0 else owner_end[c - 1]) + reach, end)  # grains finished so far
+        done = max(0 if c == 0 else owner_end[c - 1], min(reached[c], end))  # grains finished so far
         bad = 0
         moved = 0
         e_el = 0.0
@@ -458,7 +458,7 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, lx, 
     zero = np.zeros(v.shape[0])
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
                 t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, 0.0, f_ext, zero, zero, x, 0.0,
-                1, counts)
+                owner_end, counts)
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
     return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t, counts)
@@ -466,7 +466,7 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, lx, 
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, lx, ly, bounds, reach, p, memory, cur, norm, load, load_next, owner_end,
+            x_ref, half_skin, pi, pj, sx, sy, lx, ly, bounds, reached, p, memory, cur, norm, load, load_next, owner_end,
             halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
 
@@ -477,7 +477,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
     step's force evaluation.  With an UNSTABLE status (overlap beyond overlap_limit ·
     min(R_i, R_j), or a non-finite force) the state is suspect and the caller restores its
     last good copy.  ``cur`` (1,): the pair memory set of the last evaluation (pair_forces).
-    ``reach``: every listed pair has j − i < reach (pair_chunks).
+    ``reached``: per chunk, the end of the grains the chunks before it read (pair_chunks).
 
     After the first, each step's force evaluation also ends the step before it
     (pair_forces with ``finish``).
@@ -490,7 +490,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
             return 0, NEEDS_REBUILD
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
                 t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, dt, f_ext, inv_m, inv_i, x_ref,
-                limit2, reach, counts)
+                limit2, reached, counts)
     for s in range(nsteps):
         cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
@@ -503,7 +503,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
             return nsteps, OK
         bad, moved = pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm,
                                  load, load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
-                                 True, dt, f_ext, inv_m, inv_i, x_ref, limit2, reach, counts)
+                                 True, dt, f_ext, inv_m, inv_i, x_ref, limit2, reached, counts)
         if bad > 0:
             return s, UNSTABLE_NONFINITE
         if force_rebuild or moved > 0:  # the list may miss a pair: evaluate step s + 1 again after the rebuild
@@ -543,10 +543,10 @@ def kinetic_energies(v, w, masses, inertia):
 
 def pair_chunks(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int, n_chunks: int):
     """Split a pair list sorted by its first grain into ``n_chunks`` pieces of about equal
-    size that start at a new first grain.  Returns (bounds, owner_end, halo length, reach):
+    size that start at a new first grain.  Returns (bounds, owner_end, halo length, reached):
     chunk c holds pairs bounds[c]..bounds[c+1], writes grains below owner_end[c] directly
-    and the grains owner_end[c] … owner_end[c] + halo − 1 into its halo buffer; every pair
-    has j − i < reach."""
+    and the grains owner_end[c] … owner_end[c] + halo − 1 into its halo buffer; the pairs
+    of the chunks before c read grains below reached[c] only (0 for c = 0)."""
     n_pairs = len(pair_i)
     bounds = (np.arange(n_chunks + 1, dtype=np.int64) * n_pairs) // n_chunks
     if n_pairs:
@@ -559,5 +559,8 @@ def pair_chunks(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int, n_chunks:
             owner_end[c] = pair_i[bounds[c + 1]]
         if bounds[c + 1] > bounds[c]:
             halo = max(halo, int(pair_j[bounds[c]:bounds[c + 1]].max()) - int(owner_end[c]) + 1)
-    reach = int((pair_j.astype(np.int64) - pair_i).max()) + 1 if n_pairs else 1
-    return bounds, owner_end, max(halo, 0), reach
+    reached = np.zeros(n_chunks, dtype=np.int64)
+    for c in range(1, n_chunks):
+        last = int(pair_j[bounds[c - 1]:bounds[c]].max()) + 1 if bounds[c] > bounds[c - 1] else 0
+        reached[c] = max(reached[c - 1], last)
+    return bounds, owner_end, max(halo, 0), reached
