@@ -29,7 +29,9 @@ FRICTION_SCHEMES = ("explicit", "limited")
 STABILITY_BOUND = 1.9
 
 
-GRAINS_PER_THREAD = 5000
+# A second thread pays from about 1000 grains on: at 1042 grains 40 against 53 ns per
+# grain-step, at 380 grains 66 against 62 (2 cores, the quick impact, best of 3).
+GRAINS_PER_THREAD = 500
 MAX_DT_OMEGA = 0.5  # largest Δt·ω of a bond at δ_eq accepted (model.md's 50 ps gives 0.03)
 
 
@@ -57,7 +59,7 @@ class Simulation:
     material : Material (default silica).  dt : time step [s] (default 25 ps, README "Viscous friction").
     skin : Verlet skin [m] (default 0.1 R); the list is rebuilt when a grain has moved
         more than skin/2 since the last build.
-    threads : Numba threads (default: one per 5000 grains, at most all cores; below that
+    threads : Numba threads (default: one per 500 grains, at most all cores; below that
         the per-step synchronisation costs more than a second thread gains); also fixes
         the number of work chunks, and results are bitwise reproducible for a given count.
     lever_arm : "radius" (model.md: torques with lever R_i) or "contact" (R_i − δ/2, the
