@@ -140,6 +140,7 @@ class Simulation:
             self._evaluate_forces()
         else:
             self._restore(_checkpoint)
+        self._step_kernel(0, False)  # compiled (or loaded from the cache) now, not in the first run's time
 
     # ------------------------------------------------------------------ set-up
     @property
@@ -312,17 +313,21 @@ class Simulation:
                 bar.close()
         return done
 
-    def _advance(self, nsteps: int) -> None:
+    def _step_kernel(self, nsteps: int, resume: bool) -> tuple:
+        """cpu.advance on this simulation's arrays: (completed steps, status)."""
         g = self._g
+        return cpu.advance(
+            nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
+            g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
+            self._reached, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end,
+            self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
+
+    def _advance(self, nsteps: int) -> None:
         good = self._snapshot()
         self._set_threads()
         resume = False
         while nsteps > 0:
-            completed, status = cpu.advance(
-                nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
-                g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
-                self._reached, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end,
-                self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
+            completed, status = self._step_kernel(nsteps, resume)
             self.step += completed
             nsteps -= completed
             if status == cpu.NEEDS_REBUILD:
