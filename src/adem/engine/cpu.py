@@ -553,14 +553,13 @@ def pair_chunks(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int, n_chunks:
         inner = np.minimum(bounds[1:-1], n_pairs - 1)
         bounds[1:-1] = np.where(bounds[1:-1] < n_pairs, np.searchsorted(pair_i, pair_i[inner], side="left"), n_pairs)
     owner_end = np.full(n_chunks, n_grains, dtype=np.int64)
-    halo = 0
+    ends = np.zeros(n_chunks, dtype=np.int64)  # per chunk: its largest j + 1 (0 without pairs)
     for c in range(n_chunks):
         if c < n_chunks - 1 and bounds[c + 1] < n_pairs:
             owner_end[c] = pair_i[bounds[c + 1]]
         if bounds[c + 1] > bounds[c]:
-            halo = max(halo, int(pair_j[bounds[c]:bounds[c + 1]].max()) - int(owner_end[c]) + 1)
+            ends[c] = int(pair_j[bounds[c]:bounds[c + 1]].max()) + 1
+    halo = max(0, int((ends - owner_end)[ends > 0].max())) if n_pairs else 0
     reached = np.zeros(n_chunks, dtype=np.int64)
-    for c in range(1, n_chunks):
-        last = int(pair_j[bounds[c - 1]:bounds[c]].max()) + 1 if bounds[c] > bounds[c - 1] else 0
-        reached[c] = max(reached[c - 1], last)
-    return bounds, owner_end, max(halo, 0), reached
+    reached[1:] = np.maximum.accumulate(ends[:-1])
+    return bounds, owner_end, halo, reached
