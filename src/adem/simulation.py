@@ -355,7 +355,7 @@ class Simulation:
         self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
         self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reached = snap["chunks"]
         self._cur[:] = snap["cur"]
-        self._memory = cpu.memory_rows(snap["memory"].shape[1])  # the other set is written before it is read
+        self._memory = cpu.memory_rows(len(self._pairs[0]))  # the other set is written before it is read
         self._memory[self._cur[0]] = snap["memory"]
         self.step = snap["step"]
         self._g.pull(self.state, self.forces, self.torques)
@@ -396,7 +396,7 @@ class Simulation:
             for name, arr in (("forces", self.forces), ("torques", self.torques),
                               ("external_force", self.external_force), ("acc", self._acc),
                               ("x_ref", self._x_ref), ("order", self._g.order),
-                              ("pair_memory", self._memory[self._cur[0]].T),
+                              ("pair_memory", cpu.memory_table(self._memory[self._cur[0]], len(self._pairs[0]))),
                               ("stability_load", self._g.load)):
                 h.create_dataset(f"sim/{name}", data=arr)
             # the shifts saved in m, as files before int8 shifts had them
@@ -457,7 +457,7 @@ class Simulation:
         if "stability_load" in ck:  # files written before the limited friction recompute them
             self._g.load = np.ascontiguousarray(ck["stability_load"])
         self._memory = cpu.memory_rows(len(self._pairs[0]))
-        self._memory[0] = ck["pair_memory"].T  # saved as (pairs, N_MEMORY)
+        cpu.set_memory_table(self._memory[0], ck["pair_memory"])  # saved as (pairs, N_MEMORY)
         self._cur[0] = 0
         self.step = ck["step"]
         self.rebuilds = ck["rebuilds"]

@@ -148,8 +148,23 @@ def _scratch_row(scratch, r, n_chunks):
 
 def memory_rows(n_pairs: int) -> np.ndarray:
     """Fresh pair memory for ``n_pairs`` pairs: two sets (the last evaluation's and the one
-    being written) of contact.N_MEMORY rows; see pair_forces."""
-    return np.zeros((2, contact.N_MEMORY, n_pairs), dtype=contact.MEMORY_DTYPE)
+    being written; see pair_forces), each in blocks of BLOCK pairs that hold their
+    contact.N_MEMORY rows one after the other: pair k's row r is [k // BLOCK, r, k % BLOCK].
+    A pass over the pairs then reads one stream of memory and writes one, instead of
+    N_MEMORY each (many concurrent streams defeat the hardware prefetcher)."""
+    return np.zeros((2, -(-n_pairs // BLOCK), contact.N_MEMORY, BLOCK), dtype=contact.MEMORY_DTYPE)
+
+
+def memory_table(rows: np.ndarray, n_pairs: int) -> np.ndarray:
+    """One set of memory_rows as a (n_pairs, N_MEMORY) table (a copy)."""
+    return rows.transpose(0, 2, 1).reshape(-1, contact.N_MEMORY)[:n_pairs].copy()
+
+
+def set_memory_table(rows: np.ndarray, table: np.ndarray) -> None:
+    """Write a (pairs, N_MEMORY) table into one set of memory_rows."""
+    padded = np.zeros((rows.shape[0] * BLOCK, contact.N_MEMORY), dtype=rows.dtype)
+    padded[:len(table)] = table
+    rows[:] = padded.reshape(rows.shape[0], BLOCK, contact.N_MEMORY).transpose(0, 2, 1)
 
 
 @njit(cache=True, inline="always")
@@ -212,8 +227,13 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     wall = immobile.view(np.uint8)  # (an element of a bool array would count as an alias too)
     old = memory[cur]
     new = memory[1 - cur]
-    m0, m1, m2, m3, m4, m5, m6, m7, m8 = old[0], old[1], old[2], old[3], old[4], old[5], old[6], old[7], old[8]
-    n0, n1, n2, n3, n4, n5, n6, n7, n8 = new[0], new[1], new[2], new[3], new[4], new[5], new[6], new[7], new[8]
+    # each row on its own: pair k's row r is m_r[k // BLOCK, k % BLOCK] (memory_rows)
+    m0, m1, m2 = old[:, 0, :], old[:, 1, :], old[:, 2, :]
+    m3, m4, m5 = old[:, 3, :], old[:, 4, :], old[:, 5, :]
+    m6, m7, m8 = old[:, 6, :], old[:, 7, :], old[:, 8, :]
+    n0, n1, n2 = new[:, 0, :], new[:, 1, :], new[:, 2, :]
+    n3, n4, n5 = new[:, 3, :], new[:, 4, :], new[:, 5, :]
+    n6, n7, n8 = new[:, 6, :], new[:, 7, :], new[:, 8, :]
     s0, s1, s2, s3 = (_scratch_row(scratch, 0, nch), _scratch_row(scratch, 1, nch), _scratch_row(scratch, 2, nch),
                       _scratch_row(scratch, 3, nch))
     s4, s5, s6, s7 = (_scratch_row(scratch, 4, nch), _scratch_row(scratch, 5, nch), _scratch_row(scratch, 6, nch),
@@ -239,8 +259,10 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         n_contact = 0
         ov_max = 0.0
         excess_max = -np.inf
-        for k0 in range(bounds[c], bounds[c + 1], BLOCK):
-            k1 = min(k0 + BLOCK, bounds[c + 1])
+        for blk in range(bounds[c] // BLOCK, (bounds[c + 1] + BLOCK - 1) // BLOCK):  # the memory's blocks
+            k0 = max(blk * BLOCK, bounds[c])
+            k1 = min((blk + 1) * BLOCK, bounds[c + 1])
+            kb = blk * BLOCK
             if finish:
                 need = done
                 for k in range(k0, k1):
@@ -261,7 +283,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 r = _pair(xf[b] + sx[k] * lx - xf[a], xf[b + 1] + sy[k] * ly - xf[a + 1], xf[b + 2] - xf[a + 2],
                           radius[i], radius[j], vf[a], vf[a + 1], vf[a + 2], vf[b], vf[b + 1], vf[b + 2],
                           wf[a], wf[a + 1], wf[a + 2], wf[b], wf[b + 1], wf[b + 2], q,
-                          (m0[k], m1[k], m2[k], m3[k], m4[k], m5[k], m6[k], m7[k], m8[k]), load[i], load[j])
+                          (m0[blk, k - kb], m1[blk, k - kb], m2[blk, k - kb], m3[blk, k - kb], m4[blk, k - kb],
+                           m5[blk, k - kb], m6[blk, k - kb], m7[blk, k - kb], m8[blk, k - kb]), load[i], load[j])
                 o = base + k
                 s0[o] = r[0]
                 s1[o] = r[1]
@@ -279,15 +302,15 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 s13[o] = r[13]
                 s14[o] = r[14]
                 s15[o] = r[15]
-                n0[k] = r[16]
-                n1[k] = r[17]
-                n2[k] = r[18]
-                n3[k] = r[19]
-                n4[k] = r[20]
-                n5[k] = r[21]
-                n6[k] = r[22]
-                n7[k] = r[23]
-                n8[k] = r[24]
+                n0[blk, k - kb] = r[16]
+                n1[blk, k - kb] = r[17]
+                n2[blk, k - kb] = r[18]
+                n3[blk, k - kb] = r[19]
+                n4[blk, k - kb] = r[20]
+                n5[blk, k - kb] = r[21]
+                n6[blk, k - kb] = r[22]
+                n7[blk, k - kb] = r[23]
+                n8[blk, k - kb] = r[24]
             for k in range(k0, k1):  # into the grains, in pair order
                 o = base + k
                 p_n += s11[o]
@@ -516,14 +539,17 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
 def close_pairs(x, v, w, radius, pi, pj, sx, sy, lx, ly, p, g, acc, dt):
     """Book the second half of the last dissipated work of every pair of a list about to be
     replaced (at the present positions and half-step velocities), into ``acc``; g
-    (N_MEMORY, pairs) is the memory of the last evaluation."""
+    (memory_rows' set) is the memory of the last evaluation."""
     for k in range(pi.shape[0]):
         i = pi[k]
         j = pj[k]
+        b = k // BLOCK
+        o = k % BLOCK
         pw = _closing(x[j, 0] + sx[k] * lx - x[i, 0], x[j, 1] + sy[k] * ly - x[i, 1], x[j, 2] - x[i, 2], radius[i],
                       radius[j], v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
                       w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p,
-                      (g[0, k], g[1, k], g[2, k], g[3, k], g[4, k], g[5, k], g[6, k], g[7, k], g[8, k]))
+                      (g[b, 0, o], g[b, 1, o], g[b, 2, o], g[b, 3, o], g[b, 4, o], g[b, 5, o], g[b, 6, o], g[b, 7, o],
+                       g[b, 8, o]))
         acc[DISS_NORMAL] += pw[0] * dt
         acc[DISS_SLIDING] += pw[1] * dt
         acc[DISS_ROLLING] += pw[2] * dt
