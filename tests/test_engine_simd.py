@@ -29,7 +29,7 @@ def test_contact_law_runs_on_vectors():
            shift, shift, 1.0, 1.0, np.array([0, n_pairs]), np.ones(10), cpu.memory_rows(n_pairs), 0,
            np.ones(n), np.ones(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.array([n]),
            np.zeros((1, 1, 4)), np.zeros((1, 1, 3)), cpu.scratch_buffer(1), np.zeros((1, cpu._N_CHUNK_ACC)), 0.5,
-           True, 1e-3, np.zeros((n, 3)), np.ones(n), np.ones(n), x.copy(), 1.0, np.zeros(1, dtype=np.int64),
+           True, 1e-3, np.zeros((n, 3)), False, np.ones(n), np.ones(n), x.copy(), 1.0, np.zeros(1, dtype=np.int64),
            np.zeros((1, 2), dtype=np.int64))
     asm = "".join(kernel.inspect_asm().values())
     packed_sqrt = re.findall(r"\bv?sqrtpd\b", asm)   # square roots on vectors of doubles
@@ -37,3 +37,5 @@ def test_contact_law_runs_on_vectors():
     # the law takes three square roots per pair (|d|, the contact radius, the friction caps)
     assert len(packed_sqrt) >= 3, f"the contact law is not vectorised: {len(packed_sqrt)} packed, " \
                                   f"{len(scalar_sqrt)} scalar square roots in pair_forces"
+    # and the grains' rows are asked for ahead of their end of step (adem.engine.prefetch)
+    assert re.search(r"\bprefetcht0\b", asm), "pair_forces issues no software prefetch"

@@ -249,7 +249,7 @@ class Simulation:
     def _evaluate_forces(self) -> None:
         g = self._g
         self._set_threads()
-        bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.radii, g.immobile, *self._pair_list(),
+        bad = cpu.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.has_ext, g.radii, g.immobile, *self._pair_list(),
                                   self._bounds, self.params, self._memory, self._cur, g.norm, g.load, g.load_next,
                                   self._owner_end, self._halo_f, self._halo_t, self._scratch, self._chunk_acc,
                                   self._counts, self._acc, self.max_overlap)
@@ -317,8 +317,8 @@ class Simulation:
         """cpu.advance on this simulation's arrays: (completed steps, status)."""
         g = self._g
         return cpu.advance(
-            nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.inv_m,
-            g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
+            nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.has_ext,
+            g.inv_m, g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
             self._reached, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end,
             self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
 
@@ -479,6 +479,7 @@ class _Grains:
         self.v[self.immobile] = 0.0
         self.w[self.immobile] = 0.0
         self.f, self.t, self.f_ext = forces[o], torques[o], np.ascontiguousarray(f_ext, dtype=np.float64)[o]
+        self.has_ext = bool(np.any(self.f_ext != 0.0))  # else the kernels need not read f_ext
         self.masses, self.inertia = state.masses[o], state.moments_of_inertia[o]
         self.inv_m = np.where(self.immobile, 0.0, 1.0 / self.masses)
         self.inv_i = np.where(self.immobile, 0.0, 1.0 / self.inertia)
@@ -499,6 +500,7 @@ class _Grains:
         for name in self._ARRAYS:
             a = getattr(self, name)
             setattr(new, name, a.copy() if name in self._CHANGED_IN_PLACE else a)
+        new.has_ext = self.has_ext
         return new
 
     def pull(self, state: State, forces, torques) -> None:

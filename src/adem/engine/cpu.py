@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..model import contact
+from .prefetch import prefetch
 
 
 def _drop_stale_cache() -> None:
@@ -91,10 +92,10 @@ _N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, conta
 # to much tighter code than 2-D indexing.
 
 @njit(cache=True, inline="always")
-def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2):
+def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2):
     """First half kick and drift of grain i, then f, t reset for the next force
-    accumulation; returns 1 if it has moved more than √limit2 since the list was built,
-    else 0."""
+    accumulation (to f_ext, or to zero without ``has_ext``, which spares reading f_ext);
+    returns 1 if it has moved more than √limit2 since the list was built, else 0."""
     hdt = 0.5 * dt
     im = inv_m[i] * hdt
     ii = inv_i[i] * hdt
@@ -106,13 +107,13 @@ def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2):
         x[a] += v[a] * dt
         d = x[a] - x_ref[a]
         d2 += d * d
-        f[a] = f_ext[a]
+        f[a] = f_ext[a] if has_ext else 0.0
         t[a] = 0.0
     return 1 if d2 > limit2 else 0
 
 
 @njit(cache=True, parallel=True)
-def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts):
+def kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, counts):
     """First half kick and drift of every grain (immobile ones have inv_m = 0); returns
     how many grains have moved more than √limit2 [m] since the neighbour list was built."""
     n = x.shape[0]
@@ -122,7 +123,7 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts):
     for c in prange(nch):
         moved = 0
         for i in range(c * n // nch, (c + 1) * n // nch):
-            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, limit2)
+            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, limit2)
         counts[c, 1] = moved
     return counts[:, 1].sum()
 
@@ -130,6 +131,11 @@ def kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts):
 # Pairs per block of pair_forces: the contact law runs over a block at a time into the
 # per-chunk scratch (SIMD code), whose results are then added into the grains.
 BLOCK = 64
+# _finish_grains asks for each grain's rows AHEAD grains before it ends that grain: the
+# pair pass ends its grains in bursts of about a block of pairs' worth, too fast for the
+# hardware prefetcher to keep up with the dozen arrays it reads from main memory in a
+# large body (1.1e6 grains, 2 threads: ≈ 7 % less time; ≈ 2 % more in a small one).
+AHEAD = 192
 N_SCRATCH = 16  # the 16 floats pair_interaction returns besides the memory
 
 
@@ -168,21 +174,35 @@ def set_memory_table(rows: np.ndarray, table: np.ndarray) -> None:
 
 
 @njit(cache=True, inline="always")
-def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, norm, load, load_next, limit2):
+def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, norm, load, load_next, limit2):
     """_finish_grain then _kick_drift_grain for grains g0 … g1 − 1 (flat N×3 arrays):
     the end of one step and the start of the next.  Returns (non-finite, moved) counts."""
     bad = 0
     moved = 0
+    last = inv_m.shape[0] - 1
     for i in range(g0, g1):
+        ahead = min(i + AHEAD, last)
+        prefetch(x, 3 * ahead)
+        prefetch(v, 3 * ahead)
+        prefetch(w, 3 * ahead)
+        prefetch(f, 3 * ahead)
+        prefetch(t, 3 * ahead)
+        prefetch(x_ref, 3 * ahead)
+        if i % 8 == 0:
+            prefetch(inv_m, ahead)
+            prefetch(inv_i, ahead)
+            prefetch(norm, ahead)
+            prefetch(load, ahead)
+            prefetch(load_next, ahead)
         bad += _finish_grain(i, 0.5 * dt, v, w, f, t, inv_m, inv_i, norm, load, load_next)
-        moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2)
+        moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2)
     return bad, moved
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, f,
                 t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
-                finish, dt, f_ext, inv_m, inv_i, x_ref, limit2, reached, counts):
+                finish, dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, reached, counts):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
@@ -219,7 +239,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         for c in prange(nch):
             g0 = 0 if c == 0 else owner_end[c - 1]
             first_bad, first_moved = _finish_grains(g0, min(reached[c], owner_end[c]), dt, xf, vf, wf, ff, tf, ef,
-                                                    inv_m, inv_i, rf, norm, load, load_next, limit2)
+                                                    has_ext, inv_m, inv_i, rf, norm, load, load_next, limit2)
             counts[c, 0] = first_bad
             counts[c, 1] = first_moved
     # the law's parameters as a tuple of floats (an array handed to it would count as an alias)
@@ -269,8 +289,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                     need = max(need, pj[k] + 1)
                 need = min(need, end)
                 if need > done:
-                    nb, nm = _finish_grains(done, need, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, norm, load,
-                                            load_next, limit2)
+                    nb, nm = _finish_grains(done, need, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, norm,
+                                            load, load_next, limit2)
                     bad += nb
                     moved += nm
                     done = need
@@ -380,8 +400,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         chunk_acc[c, 10] = ov_max
         chunk_acc[c, 11] = excess_max
         if finish:
-            nb, nm = _finish_grains(done, end, dt, xf, vf, wf, ff, tf, ef, inv_m, inv_i, rf, norm, load, load_next,
-                                    limit2)
+            nb, nm = _finish_grains(done, end, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, norm, load,
+                                    load_next, limit2)
             counts[c, 0] += bad + nb
             counts[c, 1] += moved + nm
     if finish:
@@ -471,8 +491,8 @@ def _collect(chunk_acc, acc, dt):
 
 
 @njit(cache=True)
-def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm,
-                    load, load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
+def evaluate_forces(x, v, w, f, t, f_ext, has_ext, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur,
+                    norm, load, load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force.  ``cur`` (1,) is the memory set of the last
     evaluation (pair_forces), flipped here."""
@@ -480,15 +500,15 @@ def evaluate_forces(x, v, w, f, t, f_ext, radius, immobile, pi, pj, sx, sy, lx, 
     t[:] = 0.0
     zero = np.zeros(v.shape[0])
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, 0.0, f_ext, zero, zero, x, 0.0,
-                owner_end, counts)
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, 0.0, f_ext, has_ext, zero, zero,
+                x, 0.0, owner_end, counts)
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
     return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t, counts)
 
 
 @njit(cache=True)
-def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_i, radius, immobile,
+def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, radius, immobile,
             x_ref, half_skin, pi, pj, sx, sy, lx, ly, bounds, reached, p, memory, cur, norm, load, load_next, owner_end,
             halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
     """Up to ``nsteps`` velocity-Verlet steps.
@@ -509,11 +529,11 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
     if nsteps == 0:
         return 0, OK
     if not resume:
-        if kick_drift(dt, x, v, w, f, t, f_ext, inv_m, inv_i, x_ref, limit2, counts) > 0 or force_rebuild:
+        if kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, counts) > 0 or force_rebuild:
             return 0, NEEDS_REBUILD
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, dt, f_ext, inv_m, inv_i, x_ref,
-                limit2, reached, counts)
+                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, dt, f_ext, has_ext, inv_m,
+                inv_i, x_ref, limit2, reached, counts)
     for s in range(nsteps):
         cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
@@ -526,7 +546,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, inv_m, inv_
             return nsteps, OK
         bad, moved = pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm,
                                  load, load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
-                                 True, dt, f_ext, inv_m, inv_i, x_ref, limit2, reached, counts)
+                                 True, dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, reached, counts)
         if bad > 0:
             return s, UNSTABLE_NONFINITE
         if force_rebuild or moved > 0:  # the list may miss a pair: evaluate step s + 1 again after the rebuild
