@@ -673,8 +673,11 @@ def _reset_peak_rss() -> bool:
 
 
 def scaling_child(args) -> None:
-    """One size and one grain order of the scaling study, in a fresh process (so that its
-    peak RSS is its own); prints one JSON line."""
+    """One size and one grain order of the scaling study, in a process of its own (so that
+    its peak RSS is its own).  It builds and warms up, prints SCALING_READY, then times one
+    run for every "run" line on stdin (SCALING_RUN and a JSON line) and at "done" prints
+    SCALING_RESULT and its JSON line: the parent takes turns with all sizes, so that they
+    see the same load of this shared machine."""
     material = adem.Material.silica()
     # load the compiled kernels on a small system first, so that the RSS baseline holds them
     small, _ = build_slab(width=20, length=20, filling=FILLING, seed=args.seed, material=material,
@@ -697,13 +700,18 @@ def scaling_child(args) -> None:
     sim.run(20)
     r0 = sim.rebuilds
     runs = []
-    for _ in range(args.repeat):
+    print("SCALING_READY", flush=True)
+    for line in sys.stdin:
+        if line.strip() != "run":
+            break
         busy = wait_quiet(args.wait_quiet) if args.wait_quiet > 0 else None
         c0, t0 = time.process_time(), time.perf_counter()
         sim.run(steps)
         seconds = time.perf_counter() - t0
-        runs.append({"seconds": seconds, "cpu_use_percent": 100.0 * (time.process_time() - c0) / (seconds * args.threads),
-                     "cpu_busy_before": busy})
+        cpu_use = 100.0 * (time.process_time() - c0) / (seconds * args.threads)
+        runs.append({"seconds": seconds, "cpu_use_percent": cpu_use, "cpu_busy_before": busy,
+                     "ns_per_grain_step": 1e9 * seconds / (n * steps)})
+        print("SCALING_RUN " + json.dumps(runs[-1]), flush=True)
     peak = _status_kb("VmHWM")
     rss1 = _status_kb("VmRSS")
     best = min(runs, key=lambda r: r["seconds"])
@@ -713,11 +721,22 @@ def scaling_child(args) -> None:
            "threads": args.threads, "order": "sorted" if args.order == "sorted" else "as built",
            "seconds": best["seconds"], "grain_steps_per_s": n * steps / best["seconds"],
            "ns_per_grain_step": 1e9 * best["seconds"] / (n * steps), "cpu_use_percent": best["cpu_use_percent"],
+           "median_ns_per_grain_step": float(np.median([r["ns_per_grain_step"] for r in runs])),
            "cpu_busy_before": best["cpu_busy_before"], "runs": runs, "contacts_initial": contacts,
            "rebuilds": sim.rebuilds - r0, "array_bytes_per_grain": array_bytes(sim) / n,
            "peak_rss_delta_bytes_per_grain": (peak - rss0) * 1024.0 / n if reset_ok else None,
            "rss_delta_after_run_bytes_per_grain": (rss1 - rss0) * 1024.0 / n}
     print("SCALING_RESULT " + json.dumps(out), flush=True)
+
+
+def _scaling_reply(proc, tag: str):
+    """The next line of a scaling child that starts with ``tag`` (its JSON, or True if it has
+    none); None if the child ends first."""
+    for line in proc.stdout:
+        if line.startswith(tag):
+            rest = line[len(tag):].strip()
+            return json.loads(rest) if rest else True
+    return None
 
 
 def scaling(args) -> None:
@@ -728,46 +747,63 @@ def scaling(args) -> None:
     else:
         sizes = [(float(w), LENGTH) for w in args.widths.split(",")]
     orders = {"both": ["as-built", "sorted"], "as-built": ["as-built"], "sorted": ["sorted"]}[args.order]
-    rows = []
-    for w, length in sizes:
+    children = []
+    for w, length in sizes:  # each size and order waits in a process of its own, ready to time
         for order in orders:
             cmd = [sys.executable, str(Path(__file__).resolve()), "--scaling-child", str(w), "--scaling-length",
                    str(length), "--threads",
                    str(args.threads), "--steps", str(args.steps), "--seed", str(args.seed), "--order", order,
-                   "--builder", args.builder, "--scaling-budget", str(args.scaling_budget), "--repeat",
-                   str(args.repeat), "--min-scaling-steps", str(args.min_scaling_steps),
-                   "--wait-quiet", str(args.wait_quiet)]
+                   "--builder", args.builder, "--scaling-budget", str(args.scaling_budget),
+                   "--min-scaling-steps", str(args.min_scaling_steps), "--wait-quiet", str(args.wait_quiet)]
             log(f"width {w:g} R, length {length:g} R, {order}: {' '.join(cmd[1:])}")
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("SCALING_RESULT ")), None)
-            if line is None:
-                log(f"width {w:g} R FAILED (rc {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            if _scaling_reply(proc, "SCALING_READY") is None:
+                log(f"width {w:g} R FAILED (rc {proc.wait()})")
                 continue
-            r = json.loads(line.split(" ", 1)[1])
-            rows.append(r)
-            mem = r["peak_rss_delta_bytes_per_grain"]
-            log(f"  N = {r['atoms']:>8d} ({r['order']:>8}): {r['ns_per_grain_step']:7.1f} ns/grain-step, "
-                f"{r['grain_steps_per_s']:.3e} grain-steps/s, {r['steps']} steps, CPU use "
-                f"{r['cpu_use_percent']:.0f} %, arrays {r['array_bytes_per_grain']:.0f} B/grain, peak RSS Δ "
-                f"{'n/a' if mem is None else f'{mem:.0f}'} B/grain (build {r['build_seconds']:.1f} s)")
+            children.append((w, proc))
+    for k in range(args.repeat):  # take turns, the other way round every second time
+        for w, proc in (children if k % 2 == 0 else children[::-1]):
+            proc.stdin.write("run\n")
+            proc.stdin.flush()
+            if _scaling_reply(proc, "SCALING_RUN") is None:
+                log(f"width {w:g} R: a timed run FAILED")
+        log(f"round {k + 1} of {args.repeat} done")
+    rows = []
+    for w, proc in children:
+        proc.stdin.write("done\n")
+        proc.stdin.close()
+        r = _scaling_reply(proc, "SCALING_RESULT")
+        proc.wait()
+        if r is None:
+            log(f"width {w:g} R FAILED at the end (rc {proc.returncode})")
+            continue
+        rows.append(r)
+        mem = r["peak_rss_delta_bytes_per_grain"]
+        log(f"  N = {r['atoms']:>8d} ({r['order']:>8}): {r['ns_per_grain_step']:7.1f} ns/grain-step (median "
+            f"{r['median_ns_per_grain_step']:.1f}), {r['grain_steps_per_s']:.3e} grain-steps/s, {r['steps']} steps, "
+            f"CPU use {r['cpu_use_percent']:.0f} %, arrays {r['array_bytes_per_grain']:.0f} B/grain, peak RSS Δ "
+            f"{'n/a' if mem is None else f'{mem:.0f}'} B/grain (build {r['build_seconds']:.1f} s)")
     print()
-    print(f"Scaling (adem only, {args.threads} thread(s), best of {args.repeat}; atoms = mobile + wall; memory per atom)")
-    print(f"{'width':>7}{'length':>8}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}"
+    print(f"Scaling (adem only, {args.threads} thread(s), best and median of {args.repeat} runs, the sizes taking "
+          f"turns; atoms = mobile + wall; memory per atom)")
+    print(f"{'width':>7}{'length':>8}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}{'median':>8}"
           f"{'grain-steps/s':>15}{'CPU use':>9}{'arrays B/grain':>16}{'RSS Δ B/grain':>15}{'peak RSS Δ B/grain':>20}")
     for r in rows:
         mem = r["peak_rss_delta_bytes_per_grain"]
         print(f"{r['width_R']:>6g}R{r['length_R']:>7g}R{r['atoms']:>10d}{r['steps']:>7d} | {r['order']:>9}"
-              f"{r['ns_per_grain_step']:>15.1f}{r['grain_steps_per_s']:>15.3e}{r['cpu_use_percent']:>8.0f}%"
+              f"{r['ns_per_grain_step']:>15.1f}{r['median_ns_per_grain_step']:>8.1f}"
+              f"{r['grain_steps_per_s']:>15.3e}{r['cpu_use_percent']:>8.0f}%"
               f"{r['array_bytes_per_grain']:>16.0f}{r['rss_delta_after_run_bytes_per_grain']:>15.0f}"
               f"{'n/a' if mem is None else f'{mem:.0f}':>20}")
     print("  arrays: NumPy arrays held by the Simulation; RSS Δ: resident memory after the run minus before "
           "the Simulation was made; peak RSS Δ: the same for the peak (neighbour-list rebuild temporaries)")
     for order in dict.fromkeys(r["order"] for r in rows):
         mine = sorted((r for r in rows if r["order"] == order), key=lambda r: r["atoms"])
-        if len(mine) > 1:
-            costs = [r["ns_per_grain_step"] for r in mine]
-            print(f"  {order}: the largest body costs {costs[-1] / costs[0]:.2f}× the smallest per grain-step, "
-                  f"the dearest {max(costs) / min(costs):.2f}× the cheapest (issue 2 asks for within 1.30×)")
+        for what in ("ns_per_grain_step", "median_ns_per_grain_step") if len(mine) > 1 else ():
+            costs = [r[what] for r in mine]
+            print(f"  {order}, {'best' if what == 'ns_per_grain_step' else 'median'} runs: the largest body costs "
+                  f"{costs[-1] / costs[0]:.2f}× the smallest per grain-step, the dearest "
+                  f"{max(costs) / min(costs):.2f}× the cheapest (issue 2 asks for within 1.30×)")
     if any(r["cpu_use_percent"] < 90.0 for r in rows):
         print("  WARNING: rows with CPU use < 90 % were slowed by other processes")
     if any(r["fallback"] for r in rows):

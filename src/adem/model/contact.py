@@ -37,7 +37,7 @@ import numpy as np
 
 N_PARAMS = 10
 # per-pair memory, a tuple of: f_damp, −F_t (3), −τ_roll (3), −τ_twist, in-contact flag
-# (the engine stores it as N_MEMORY rows, one per component)
+# (the engine stores it as N_MEMORY rows, one per component, in blocks of pairs: cpu.memory_rows)
 N_MEMORY = 9
 # The memory only feeds the dissipated-energy bookkeeping, never the dynamics: float32
 # (relative rounding 6e-8 of one step's dissipated work) halves its memory traffic.
