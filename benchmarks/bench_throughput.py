@@ -44,6 +44,7 @@ REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import adem  # noqa: E402  (sets NUMBA_THREADING_LAYER=omp before numba loads)
+from adem.engine import cpu as engine_cpu  # noqa: E402
 import numba  # noqa: E402
 
 import _slab  # noqa: E402
@@ -672,6 +673,24 @@ def _reset_peak_rss() -> bool:
         return False
 
 
+def _kernel_steps(sim, steps: int) -> None:
+    """``steps`` steps of the stepping kernel alone (with its neighbour rebuilds), without
+    what ``Simulation.run`` does around it per call (state checks, snapshot, copy-back).
+    For timing only: the Simulation's step counter and observers are left behind."""
+    sim._set_threads()
+    resume = False
+    while steps:
+        done, status = sim._step_kernel(steps, resume)
+        steps -= done
+        if status == engine_cpu.NEEDS_REBUILD:
+            sim._rebuild()
+            resume = True
+        elif status != engine_cpu.OK:
+            raise RuntimeError(f"the kernel stopped with status {status}")
+        else:
+            resume = False
+
+
 def scaling_child(args) -> None:
     """One size and one grain order of the scaling study, in a process of its own (so that
     its peak RSS is its own).  It builds and warms up, prints SCALING_READY, then times one
@@ -706,7 +725,10 @@ def scaling_child(args) -> None:
             break
         busy = wait_quiet(args.wait_quiet) if args.wait_quiet > 0 else None
         c0, t0 = time.process_time(), time.perf_counter()
-        sim.run(steps)
+        if args.kernel_only:
+            _kernel_steps(sim, steps)
+        else:
+            sim.run(steps)
         seconds = time.perf_counter() - t0
         cpu_use = 100.0 * (time.process_time() - c0) / (seconds * args.threads)
         runs.append({"seconds": seconds, "cpu_use_percent": cpu_use, "cpu_busy_before": busy,
@@ -755,6 +777,7 @@ def scaling(args) -> None:
                    str(args.threads), "--steps", str(args.steps), "--seed", str(args.seed), "--order", order,
                    "--builder", args.builder, "--scaling-budget", str(args.scaling_budget),
                    "--min-scaling-steps", str(args.min_scaling_steps), "--wait-quiet", str(args.wait_quiet)]
+            cmd += ["--kernel-only"] if args.kernel_only else []
             log(f"width {w:g} R, length {length:g} R, {order}: {' '.join(cmd[1:])}")
             proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             if _scaling_reply(proc, "SCALING_READY") is None:
@@ -784,7 +807,8 @@ def scaling(args) -> None:
             f"CPU use {r['cpu_use_percent']:.0f} %, arrays {r['array_bytes_per_grain']:.0f} B/grain, peak RSS Δ "
             f"{'n/a' if mem is None else f'{mem:.0f}'} B/grain (build {r['build_seconds']:.1f} s)")
     print()
-    print(f"Scaling (adem only, {args.threads} thread(s), best and median of {args.repeat} runs, the sizes taking "
+    what = "stepping kernel alone" if args.kernel_only else "Simulation.run"
+    print(f"Scaling (adem only, {what}, {args.threads} thread(s), best and median of {args.repeat} runs, the sizes taking "
           f"turns; atoms = mobile + wall; memory per atom)")
     print(f"{'width':>7}{'length':>8}{'atoms':>10}{'steps':>7} | {'order':>9}{'ns/grain-step':>15}{'median':>8}"
           f"{'grain-steps/s':>15}{'CPU use':>9}{'arrays B/grain':>16}{'RSS Δ B/grain':>15}{'peak RSS Δ B/grain':>20}")
@@ -832,6 +856,8 @@ def main(argv=None) -> None:
     ap.add_argument("--scaling-budget", type=float, default=1e8,
                     help="grain-steps per size in --scaling (steps = budget/N, clipped; default %(default)g)")
     ap.add_argument("--min-scaling-steps", type=int, default=50)
+    ap.add_argument("--kernel-only", action="store_true",
+                    help="--scaling: time the stepping kernel alone, without the per-call work of Simulation.run")
     ap.add_argument("--order", choices=("as-built", "sorted", "both"), default="both",
                     help="adem grain order: as the builder made it, spatially sorted, or both (default)")
     ap.add_argument("--repeat", type=int, default=3,
