@@ -674,21 +674,13 @@ def _reset_peak_rss() -> bool:
 
 
 def _kernel_steps(sim, steps: int) -> None:
-    """``steps`` steps of the stepping kernel alone (with its neighbour rebuilds), without
-    what ``Simulation.run`` does around it per call (state checks, snapshot, copy-back).
-    For timing only: the Simulation's step counter and observers are left behind."""
+    """``steps`` steps of the stepping kernel with its neighbour rebuilds
+    (``Simulation._steps``), without what ``Simulation.run`` does around it per call (state
+    checks, snapshot, copy-back, observers).  For timing only."""
     sim._set_threads()
-    resume = False
-    while steps:
-        done, status = sim._step_kernel(steps, resume)
-        steps -= done
-        if status == engine_cpu.NEEDS_REBUILD:
-            sim._rebuild()
-            resume = True
-        elif status != engine_cpu.OK:
-            raise RuntimeError(f"the kernel stopped with status {status}")
-        else:
-            resume = False
+    status = sim._steps(steps)
+    if status != engine_cpu.OK:
+        raise RuntimeError(f"the kernel stopped with status {status}")
 
 
 def scaling_child(args) -> None:

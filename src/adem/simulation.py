@@ -322,9 +322,10 @@ class Simulation:
             self._reached, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end,
             self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
 
-    def _advance(self, nsteps: int) -> None:
-        good = self._snapshot()
-        self._set_threads()
+    def _steps(self, nsteps: int) -> int:
+        """``nsteps`` steps of the kernel with the neighbour rebuilds they need, and no
+        snapshot.  Returns cpu.OK, or the UNSTABLE status with ``self.step`` at the last
+        completed step (the state is then suspect)."""
         resume = False
         while nsteps > 0:
             completed, status = self._step_kernel(nsteps, resume)
@@ -334,15 +335,23 @@ class Simulation:
                 self._rebuild()
                 resume = True
             elif status != cpu.OK:
-                failed_at = self.step + 1
-                self._restore_snapshot(good)
-                what = ("a non-finite force or torque" if status == cpu.UNSTABLE_NONFINITE else
-                        f"an overlap beyond {self.max_overlap} of a grain radius")
-                raise SimulationUnstable(
-                    f"the run went unstable at step {failed_at} (t = {failed_at * self.dt:.6e} s) with {what}; "
-                    f"the state was restored to step {self.step}. Reduce dt or check the input.")
+                return status
             else:
                 resume = False
+        return cpu.OK
+
+    def _advance(self, nsteps: int) -> None:
+        good = self._snapshot()
+        self._set_threads()
+        status = self._steps(nsteps)
+        if status != cpu.OK:
+            failed_at = self.step + 1
+            self._restore_snapshot(good)
+            what = ("a non-finite force or torque" if status == cpu.UNSTABLE_NONFINITE else
+                    f"an overlap beyond {self.max_overlap} of a grain radius")
+            raise SimulationUnstable(
+                f"the run went unstable at step {failed_at} (t = {failed_at * self.dt:.6e} s) with {what}; "
+                f"the state was restored to step {self.step}. Reduce dt or check the input.")
 
     def _snapshot(self) -> dict:
         return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
