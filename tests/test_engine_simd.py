@@ -37,5 +37,9 @@ def test_contact_law_runs_on_vectors():
     # the law takes three square roots per pair (|d|, the contact radius, the friction caps)
     assert len(packed_sqrt) >= 3, f"the contact law is not vectorised: {len(packed_sqrt)} packed, " \
                                   f"{len(scalar_sqrt)} scalar square roots in pair_forces"
+    # the block's results go to the scratch and the pair memory with plain vector stores: a
+    # signed index (wrap-around check) makes them scatters and the pass a third slower
+    scatters = re.findall(r"\bvp?scatter\w+", asm)
+    assert not scatters, f"pair_forces stores {len(scatters)} vectors by scatter: is an index in its loops signed?"
     # and the grains' rows are asked for ahead of their end of step (adem.engine.prefetch)
     assert re.search(r"\bprefetcht0\b", asm), "pair_forces issues no software prefetch"

@@ -20,7 +20,11 @@ sliced beforehand and handed in as an array of its own, the law's parameters are
 and the wall flags are read as uint8; (2) no array is read and written in the same loop,
 hence the double-buffered pair memory; (3) the law (adem.model.contact) has one return
 statement per function and no loops, and divisions raise nothing (error_model="numpy").
-tests/test_engine_simd.py checks the machine code.
+And it runs fast only while (4) every index in the pair loops is unsigned (np.uint64):
+Numba checks each signed index for wrap-around (a negative one counts from the end), and
+that check turns a block's contiguous loads and stores into gathers and scatters (a third
+of the pair pass's time).  Mind that NumPy's rules make uint64 ± int64 a float64, so the
+constants there are uint64 too.  tests/test_engine_simd.py checks the machine code.
 """
 from __future__ import annotations
 
@@ -93,15 +97,16 @@ _N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, conta
 
 @njit(cache=True, inline="always")
 def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2):
-    """First half kick and drift of grain i, then f, t reset for the next force
+    """First half kick and drift of grain i (np.uint64), then f, t reset for the next force
     accumulation (to f_ext, or to zero without ``has_ext``, which spares reading f_ext);
     returns 1 if it has moved more than √limit2 since the list was built, else 0."""
     hdt = 0.5 * dt
     im = inv_m[i] * hdt
     ii = inv_i[i] * hdt
     d2 = 0.0
-    for k in range(3):
-        a = 3 * i + k
+    three = np.uint64(3)
+    for k in range(three):
+        a = three * i + k
         v[a] += f[a] * im
         w[a] += t[a] * ii
         x[a] += v[a] * dt
@@ -122,7 +127,7 @@ def kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, c
     ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
     for c in prange(nch):
         moved = 0
-        for i in range(c * n // nch, (c + 1) * n // nch):
+        for i in range(np.uint64(c * n // nch), np.uint64((c + 1) * n // nch)):
             moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, limit2)
         counts[c, 1] = moved
     return counts[:, 1].sum()
@@ -179,16 +184,17 @@ def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_re
     the end of one step and the start of the next.  Returns (non-finite, moved) counts."""
     bad = 0
     moved = 0
-    last = inv_m.shape[0] - 1
-    for i in range(g0, g1):
-        ahead = min(i + AHEAD, last)
-        prefetch(x, 3 * ahead)
-        prefetch(v, 3 * ahead)
-        prefetch(w, 3 * ahead)
-        prefetch(f, 3 * ahead)
-        prefetch(t, 3 * ahead)
-        prefetch(x_ref, 3 * ahead)
-        if i % 8 == 0:
+    last = np.uint64(inv_m.shape[0] - 1)
+    for i in range(np.uint64(g0), np.uint64(g1)):
+        ahead = min(i + np.uint64(AHEAD), last)
+        a = np.uint64(3) * ahead
+        prefetch(x, a)
+        prefetch(v, a)
+        prefetch(w, a)
+        prefetch(f, a)
+        prefetch(t, a)
+        prefetch(x_ref, a)
+        if i % np.uint64(8) == 0:
             prefetch(inv_m, ahead)
             prefetch(inv_i, ahead)
             prefetch(norm, ahead)
@@ -245,15 +251,11 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     # the law's parameters as a tuple of floats (an array handed to it would count as an alias)
     q = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
     wall = immobile.view(np.uint8)  # (an element of a bool array would count as an alias too)
-    old = memory[cur]
+    old = memory[cur]  # pair k's row r is old[k // BLOCK, r, k % BLOCK] (memory_rows)
     new = memory[1 - cur]
-    # each row on its own: pair k's row r is m_r[k // BLOCK, k % BLOCK] (memory_rows)
-    m0, m1, m2 = old[:, 0, :], old[:, 1, :], old[:, 2, :]
-    m3, m4, m5 = old[:, 3, :], old[:, 4, :], old[:, 5, :]
-    m6, m7, m8 = old[:, 6, :], old[:, 7, :], old[:, 8, :]
-    n0, n1, n2 = new[:, 0, :], new[:, 1, :], new[:, 2, :]
-    n3, n4, n5 = new[:, 3, :], new[:, 4, :], new[:, 5, :]
-    n6, n7, n8 = new[:, 6, :], new[:, 7, :], new[:, 8, :]
+    # unsigned indices for the SIMD loop (see the module docs)
+    u0, u1, u2, u3, u4 = np.uint64(0), np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+    u5, u6, u7, u8 = np.uint64(5), np.uint64(6), np.uint64(7), np.uint64(8)
     s0, s1, s2, s3 = (_scratch_row(scratch, 0, nch), _scratch_row(scratch, 1, nch), _scratch_row(scratch, 2, nch),
                       _scratch_row(scratch, 3, nch))
     s4, s5, s6, s7 = (_scratch_row(scratch, 4, nch), _scratch_row(scratch, 5, nch), _scratch_row(scratch, 6, nch),
@@ -264,6 +266,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                           _scratch_row(scratch, 14, nch), _scratch_row(scratch, 15, nch))
     for c in prange(nch):
         end = owner_end[c]
+        uend = np.uint64(end)
+        uc = np.uint64(c)
         done = max(0 if c == 0 else owner_end[c - 1], min(reached[c], end))  # grains finished so far
         bad = 0
         moved = 0
@@ -285,7 +289,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
             kb = blk * BLOCK
             if finish:
                 need = done
-                for k in range(k0, k1):
+                for k in range(np.uint64(k0), np.uint64(k1)):
                     need = max(need, pj[k] + 1)
                 need = min(need, end)
                 if need > done:
@@ -294,18 +298,23 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                     bad += nb
                     moved += nm
                     done = need
-            base = c * N_SCRATCH * BLOCK - k0
-            for k in range(k0, k1):  # the contact law, SIMD
-                i = pi[k]
-                j = pj[k]
-                a = 3 * i
-                b = 3 * j
-                r = _pair(xf[b] + sx[k] * lx - xf[a], xf[b + 1] + sy[k] * ly - xf[a + 1], xf[b + 2] - xf[a + 2],
-                          radius[i], radius[j], vf[a], vf[a + 1], vf[a + 2], vf[b], vf[b + 1], vf[b + 2],
-                          wf[a], wf[a + 1], wf[a + 2], wf[b], wf[b + 1], wf[b + 2], q,
-                          (m0[blk, k - kb], m1[blk, k - kb], m2[blk, k - kb], m3[blk, k - kb], m4[blk, k - kb],
-                           m5[blk, k - kb], m6[blk, k - kb], m7[blk, k - kb], m8[blk, k - kb]), load[i], load[j])
-                o = base + k
+            ublk = np.uint64(blk)
+            uo = np.uint64(c * N_SCRATCH * BLOCK)  # the chunk's scratch block
+            um = np.uint64(k0 - kb)  # the first pair's place in its memory block
+            uk = np.uint64(k0)
+            for n in range(u0, np.uint64(k1 - k0)):  # the contact law, SIMD
+                k = uk + n
+                i = np.uint64(pi[k])
+                j = np.uint64(pj[k])
+                a = u3 * i
+                b = u3 * j
+                m = um + n
+                r = _pair(xf[b] + sx[k] * lx - xf[a], xf[b + u1] + sy[k] * ly - xf[a + u1], xf[b + u2] - xf[a + u2],
+                          radius[i], radius[j], vf[a], vf[a + u1], vf[a + u2], vf[b], vf[b + u1], vf[b + u2],
+                          wf[a], wf[a + u1], wf[a + u2], wf[b], wf[b + u1], wf[b + u2], q,
+                          (old[ublk, u0, m], old[ublk, u1, m], old[ublk, u2, m], old[ublk, u3, m], old[ublk, u4, m],
+                           old[ublk, u5, m], old[ublk, u6, m], old[ublk, u7, m], old[ublk, u8, m]), load[i], load[j])
+                o = uo + n
                 s0[o] = r[0]
                 s1[o] = r[1]
                 s2[o] = r[2]
@@ -322,17 +331,18 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 s13[o] = r[13]
                 s14[o] = r[14]
                 s15[o] = r[15]
-                n0[blk, k - kb] = r[16]
-                n1[blk, k - kb] = r[17]
-                n2[blk, k - kb] = r[18]
-                n3[blk, k - kb] = r[19]
-                n4[blk, k - kb] = r[20]
-                n5[blk, k - kb] = r[21]
-                n6[blk, k - kb] = r[22]
-                n7[blk, k - kb] = r[23]
-                n8[blk, k - kb] = r[24]
-            for k in range(k0, k1):  # into the grains, in pair order
-                o = base + k
+                new[ublk, u0, m] = r[16]
+                new[ublk, u1, m] = r[17]
+                new[ublk, u2, m] = r[18]
+                new[ublk, u3, m] = r[19]
+                new[ublk, u4, m] = r[20]
+                new[ublk, u5, m] = r[21]
+                new[ublk, u6, m] = r[22]
+                new[ublk, u7, m] = r[23]
+                new[ublk, u8, m] = r[24]
+            for n in range(u0, np.uint64(k1 - k0)):  # into the grains, in pair order
+                k = uk + n
+                o = uo + n
                 p_n += s11[o]
                 p_s += s12[o]
                 p_r += s13[o]
@@ -340,40 +350,40 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 delta = s15[o]
                 if delta == 0.0:
                     continue
-                i = pi[k]
-                j = pj[k]
+                i = np.uint64(pi[k])
+                j = np.uint64(pj[k])
                 fx = s0[o]
                 fy = s1[o]
                 fz = s2[o]
-                a = 3 * i
+                a = u3 * i
                 ff[a] += fx
-                ff[a + 1] += fy
-                ff[a + 2] += fz
+                ff[a + u1] += fy
+                ff[a + u2] += fz
                 tf[a] += s3[o]
-                tf[a + 1] += s4[o]
-                tf[a + 2] += s5[o]
+                tf[a + u1] += s4[o]
+                tf[a + u2] += s5[o]
                 weight = norm[i] + norm[j]
                 load_next[i] += weight
                 # j is this chunk's: write it directly, else into the halo.  (Written out twice:
                 # picking the target array into a variable would count as an alias, above.)
-                if j < end:
-                    b = 3 * j
+                if j < uend:
+                    b = u3 * j
                     ff[b] -= fx
-                    ff[b + 1] -= fy
-                    ff[b + 2] -= fz
+                    ff[b + u1] -= fy
+                    ff[b + u2] -= fz
                     tf[b] += s6[o]
-                    tf[b + 1] += s7[o]
-                    tf[b + 2] += s8[o]
+                    tf[b + u1] += s7[o]
+                    tf[b + u2] += s8[o]
                     load_next[j] += weight
                 else:
-                    h = j - end
-                    halo_f[c, h, 0] -= fx
-                    halo_f[c, h, 1] -= fy
-                    halo_f[c, h, 2] -= fz
-                    halo_t[c, h, 0] += s6[o]
-                    halo_t[c, h, 1] += s7[o]
-                    halo_t[c, h, 2] += s8[o]
-                    halo_f[c, h, 3] += weight
+                    h = j - uend
+                    halo_f[uc, h, 0] -= fx
+                    halo_f[uc, h, 1] -= fy
+                    halo_f[uc, h, 2] -= fz
+                    halo_t[uc, h, 0] += s6[o]
+                    halo_t[uc, h, 1] += s7[o]
+                    halo_t[uc, h, 2] += s8[o]
+                    halo_f[uc, h, 3] += weight
                 if wall[i]:
                     wfx += fx
                     wfy += fy
@@ -429,7 +439,7 @@ def _add_halos(f, t, load_next, owner_end, halo_f, halo_t):
 
 @njit(cache=True, inline="always")
 def _finish_grain(i, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next):
-    """Second half kick of grain i (flat N×3 arrays), and its stability load
+    """Second half kick of grain i (np.uint64; flat N×3 arrays), and its stability load
     norm_i · Σ_contacts (norm_i + norm_j) (contact.stability_loads) from this evaluation's
     contacts; returns 1 if its force or torque is not finite, else 0."""
     load[i] = norm[i] * load_next[i]
@@ -437,8 +447,9 @@ def _finish_grain(i, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next):
     im = inv_m[i] * hdt
     ii = inv_i[i] * hdt
     zero = 0.0  # x − x is 0 exactly for finite x, NaN for ±inf and NaN
-    for k in range(3):
-        a = 3 * i + k
+    three = np.uint64(3)
+    for k in range(three):
+        a = three * i + k
         zero += (f[a] - f[a]) + (t[a] - t[a])
         v[a] += f[a] * im
         w[a] += t[a] * ii
@@ -455,7 +466,7 @@ def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, 
     vf, wf, ff, tf = v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
     for c in prange(nch):
         bad = 0
-        for i in range(c * n // nch, (c + 1) * n // nch):
+        for i in range(np.uint64(c * n // nch), np.uint64((c + 1) * n // nch)):
             bad += _finish_grain(i, 0.5 * dt, vf, wf, ff, tf, inv_m, inv_i, norm, load, load_next)
         counts[c, 0] = bad
     return counts[:, 0].sum()
