@@ -5,19 +5,25 @@ The law in adem/model/contact.py is vectorised by LLVM only while it keeps to a 
 inside the parallel loop).  Breaking one of them keeps every result the same and makes the
 engine about a third slower without a word, so this test looks at the machine code.
 """
+import os
 import platform
 import re
+import subprocess
+import sys
 
 import numba
 import numpy as np
 import pytest
 
+import adem
 from adem.engine import cpu
 
 
-@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="checks x86 instructions")
-def test_contact_law_runs_on_vectors():
-    # a fresh compilation of the kernel (the cached one cannot be inspected)
+X86 = pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="checks x86 instructions")
+
+
+def _pair_forces_asm() -> str:
+    """The machine code of a fresh compilation of the pair pass (the cached one cannot be inspected)."""
     kernel = numba.njit(parallel=True, error_model="numpy")(cpu.pair_forces.py_func)
     rng = np.random.default_rng(0)
     n, n_pairs = 50, 80
@@ -31,7 +37,12 @@ def test_contact_law_runs_on_vectors():
            np.zeros((1, 1, 4)), np.zeros((1, 1, 3)), cpu.scratch_buffer(1), np.zeros((1, cpu._N_CHUNK_ACC)), 0.5,
            True, 1e-3, np.zeros((n, 3)), False, np.ones(n), np.ones(n), x.copy(), 1.0, np.zeros(1, dtype=np.int64),
            np.zeros((1, 2), dtype=np.int64))
-    asm = "".join(kernel.inspect_asm().values())
+    return "".join(kernel.inspect_asm().values())
+
+
+@X86
+def test_contact_law_runs_on_vectors():
+    asm = _pair_forces_asm()
     packed_sqrt = re.findall(r"\bv?sqrtpd\b", asm)   # square roots on vectors of doubles
     scalar_sqrt = re.findall(r"\bv?sqrtsd\b", asm)
     # the law takes three square roots per pair (|d|, the contact radius, the friction caps)
@@ -43,3 +54,29 @@ def test_contact_law_runs_on_vectors():
     assert not scatters, f"pair_forces stores {len(scatters)} vectors by scatter: is an index in its loops signed?"
     # and the grains' rows are asked for ahead of their end of step (adem.engine.prefetch)
     assert re.search(r"\bprefetcht0\b", asm), "pair_forces issues no software prefetch"
+
+
+@X86
+def test_wide_vectors_where_the_cpu_has_them():
+    # adem/__init__.py drops LLVM's preference for 256-bit vectors on AVX-512 CPUs
+    from numba.core.codegen import get_host_cpu_features
+    if "+avx512f" not in get_host_cpu_features().split(","):
+        assert not adem._PREFERS_512_BIT
+        pytest.skip("this CPU has no AVX-512")
+    if not adem._PREFERS_512_BIT:
+        pytest.skip("opted out (ADEM_VECTOR_BITS=256 or NUMBA_CPU_FEATURES set), or Numba was used before adem")
+    zmm = len(re.findall(r"\bzmm\d+\b", _pair_forces_asm()))
+    assert zmm > 100, f"AVX-512 CPU, preference set, but pair_forces uses {zmm} 512-bit registers"
+
+
+def test_vector_width_opt_out():
+    code = "import adem; print(adem._PREFERS_512_BIT)"
+    env = dict(os.environ, ADEM_VECTOR_BITS="256")
+    env.pop("NUMBA_CPU_FEATURES", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    # and too late once Numba has made its code generator
+    code = "import numba; numba.njit(lambda x: x); import adem; print(adem._PREFERS_512_BIT)"
+    env.pop("ADEM_VECTOR_BITS")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

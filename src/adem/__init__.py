@@ -5,6 +5,32 @@ import os as _os
 # OpenMP for our kernels (shared/architecture.md).  Choose OpenMP unless the user chose.
 _os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
+
+def _prefer_512_bit_vectors() -> bool:
+    """On a CPU with AVX-512, let LLVM vectorise Numba code 8 doubles wide instead of 4.
+
+    LLVM's tuning for these CPUs prefers 256-bit vectors; dropping that preference makes the
+    contact-law pass 3-11 % faster with bitwise the same results (benchmarks/README.md,
+    session 8).  It is a setting of Numba's process-wide code generator, so it applies to
+    all Numba code of the process, and only takes effect if nothing was compiled or
+    decorated with Numba before ``import adem``.  Not done when NUMBA_CPU_FEATURES is set,
+    or with ADEM_VECTOR_BITS=256.  Returns whether it was set."""
+    if _os.environ.get("NUMBA_CPU_FEATURES") or _os.environ.get("ADEM_VECTOR_BITS", "").strip() == "256":
+        return False
+    from numba.core import config
+    from numba.core.codegen import get_host_cpu_features
+    from numba.core.registry import cpu_target
+    if "_toplevel_target_context" in vars(cpu_target):   # the code generator exists: too late
+        return False
+    features = get_host_cpu_features()
+    if "+avx512f" not in features.split(","):
+        return False
+    config.CPU_FEATURES = features + ",-prefer-256-bit"
+    return True
+
+
+_PREFERS_512_BIT = _prefer_512_bit_vectors()
+
 __version__ = "0.1.0"
 
 from .model.material import Material  # noqa: E402
