@@ -5,6 +5,7 @@ The law in adem/model/contact.py is vectorised by LLVM only while it keeps to a 
 inside the parallel loop).  Breaking one of them keeps every result the same and makes the
 engine about a third slower without a word, so this test looks at the machine code.
 """
+import functools
 import os
 import platform
 import re
@@ -22,8 +23,10 @@ from adem.engine import cpu
 X86 = pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="checks x86 instructions")
 
 
+@functools.cache
 def _pair_forces_asm() -> str:
-    """The machine code of a fresh compilation of the pair pass (the cached one cannot be inspected)."""
+    """The machine code of a fresh compilation of the pair pass (the cached one cannot be
+    inspected), compiled once for both tests that read it."""
     kernel = numba.njit(parallel=True, error_model="numpy")(cpu.pair_forces.py_func)
     rng = np.random.default_rng(0)
     n, n_pairs = 50, 80
