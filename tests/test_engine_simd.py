@@ -72,14 +72,30 @@ def test_wide_vectors_where_the_cpu_has_them():
     assert zmm > 100, f"AVX-512 CPU, preference set, but pair_forces uses {zmm} 512-bit registers"
 
 
+def _prefers_512_bit(code="import adem", **env_vars) -> str:
+    """What a fresh interpreter that runs ``code`` says adem._PREFERS_512_BIT is."""
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "ADEM_VECTOR_BITS")}
+    env.update(env_vars)
+    out = subprocess.run([sys.executable, "-c", code + "; print(adem._PREFERS_512_BIT)"], env=env,
+                         capture_output=True, text=True)
+    return out.stdout.strip() if out.returncode == 0 else out.stderr
+
+
+def _has_avx512() -> bool:
+    from numba.core.codegen import get_host_cpu_features
+    return "+avx512f" in get_host_cpu_features().split(",")
+
+
 def test_vector_width_opt_out():
-    code = "import adem; print(adem._PREFERS_512_BIT)"
-    env = dict(os.environ, ADEM_VECTOR_BITS="256")
-    env.pop("NUMBA_CPU_FEATURES", None)
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
-    # and too late once Numba has made its code generator
-    code = "import numba; numba.njit(lambda x: x); import adem; print(adem._PREFERS_512_BIT)"
-    env.pop("ADEM_VECTOR_BITS")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert _prefers_512_bit(ADEM_VECTOR_BITS="256") == "False"
+    assert _prefers_512_bit(ADEM_VECTOR_BITS="512") == str(_has_avx512())
+    # a value it does not know is refused by name, not taken as unset
+    assert "ADEM_VECTOR_BITS must be 256 or 512" in _prefers_512_bit(ADEM_VECTOR_BITS="128")
+
+
+def test_vector_width_left_alone_once_numba_has_compiled():
+    if not _has_avx512():
+        pytest.skip("this CPU has no AVX-512: the preference is never set")
+    assert _prefers_512_bit() == "True"
+    # too late once Numba has made its code generator: the code stays 256-bit and correct
+    assert _prefers_512_bit("import numba; numba.njit(lambda x: x); import adem") == "False"

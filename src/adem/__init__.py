@@ -14,8 +14,12 @@ def _prefer_512_bit_vectors() -> bool:
     session 8).  It is a setting of Numba's process-wide code generator, so it applies to
     all Numba code of the process, and only takes effect if nothing was compiled or
     decorated with Numba before ``import adem``.  Not done when NUMBA_CPU_FEATURES is set,
-    or with ADEM_VECTOR_BITS=256.  Returns whether it was set."""
-    if _os.environ.get("NUMBA_CPU_FEATURES") or _os.environ.get("ADEM_VECTOR_BITS", "").strip() == "256":
+    or with ADEM_VECTOR_BITS=256 (512, the default, and unset do it).  Returns whether it
+    was set."""
+    bits = _os.environ.get("ADEM_VECTOR_BITS", "").strip()
+    if bits not in ("", "256", "512"):
+        raise ValueError(f"ADEM_VECTOR_BITS must be 256 or 512 (or unset), got {bits!r}")
+    if _os.environ.get("NUMBA_CPU_FEATURES") or bits == "256":
         return False
     from numba.core import config
     from numba.core.codegen import get_host_cpu_features
