@@ -59,11 +59,15 @@ def test_contact_law_runs_on_vectors():
     assert re.search(r"\bprefetcht0\b", asm), "pair_forces issues no software prefetch"
 
 
+def _has_avx512() -> bool:
+    from numba.core.codegen import get_host_cpu_features
+    return "+avx512f" in get_host_cpu_features().split(",")
+
+
 @X86
 def test_wide_vectors_where_the_cpu_has_them():
     # adem/__init__.py drops LLVM's preference for 256-bit vectors on AVX-512 CPUs
-    from numba.core.codegen import get_host_cpu_features
-    if "+avx512f" not in get_host_cpu_features().split(","):
+    if not _has_avx512():
         assert not adem._PREFERS_512_BIT
         pytest.skip("this CPU has no AVX-512")
     if not adem._PREFERS_512_BIT:
@@ -79,11 +83,6 @@ def _prefers_512_bit(code="import adem", **env_vars) -> str:
     out = subprocess.run([sys.executable, "-c", code + "; print(adem._PREFERS_512_BIT)"], env=env,
                          capture_output=True, text=True)
     return out.stdout.strip() if out.returncode == 0 else out.stderr
-
-
-def _has_avx512() -> bool:
-    from numba.core.codegen import get_host_cpu_features
-    return "+avx512f" in get_host_cpu_features().split(",")
 
 
 def test_vector_width_opt_out():
