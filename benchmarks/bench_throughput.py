@@ -5,6 +5,7 @@
     python benchmarks/bench_throughput.py --steps 5000 --threads 2
     python benchmarks/bench_throughput.py --skip-peers       # ours only
     python benchmarks/bench_throughput.py --scaling          # ours only, N = 1e4 .. 1e6
+    python benchmarks/bench_throughput.py --scaling --scaling-peers   # and LIGGGHTS, LAMMPS on the same bodies
 
 The reference configuration (shared/peers/README.md): a porous slab 50R × 50R × 250R at
 ⟨φ⟩₀ = 0.2 (≈ 29 800 grains, every bond at the equilibrium overlap δ_eq), a square
@@ -48,6 +49,7 @@ from adem.engine import cpu as engine_cpu  # noqa: E402
 import numba  # noqa: E402
 
 import _slab  # noqa: E402
+import bench_memory  # noqa: E402
 
 DT = 5e-11
 SPEED = 0.2          # m/s, towards the wall
@@ -711,7 +713,17 @@ def scaling_child(args) -> None:
     sim.run(20)
     r0 = sim.rebuilds
     runs = []
-    print("SCALING_READY", flush=True)
+    ready = {}
+    if args.scaling_data:  # the peers' data files of this body (--scaling-peers), sorted like reference()
+        write, _ = lammps_writer()
+        data = sort_spatially(state, 2.0 * material.radius) if args.order != "sorted" else state
+        ready = {"atoms": n, "steps": steps, "data": {}}
+        for style in ("sphere", "granular"):
+            path = Path(args.scaling_data) / f"slab_{args.scaling_child:g}R_{args.scaling_length:g}R_{style}.data"
+            write(data, path, style=style)
+            ready["data"][style] = str(path.resolve())
+        del data
+    print("SCALING_READY" + (" " + json.dumps(ready) if ready else ""), flush=True)
     for line in sys.stdin:
         if line.strip() != "run":
             break
@@ -753,6 +765,62 @@ def _scaling_reply(proc, tag: str):
     return None
 
 
+def scaling_peers(args, outdir) -> list:
+    """The peers of --scaling-peers, as (name, executable, input, data-file style): LIGGGHTS
+    with the bonds held (cohesive_liggghts_input) and LAMMPS, the two whose bonds stay in
+    contact, so that their work per step does not depend on how many steps are timed."""
+    ensure_peer_codes()
+    peers_dir = find_peers_dir(args.peers_dir)
+    held = cohesive_liggghts_input(peers_dir, outdir, adem.Material.silica()).resolve()
+    return [("LIGGGHTS-bonds-held", "liggghts", held, "granular"), ("LAMMPS", "lmp", peers_dir / "lammps.in", "sphere")]
+
+
+def _print_peer_scaling(rows, peer_runs, args) -> list:
+    """Print the peers' cost per grain-step at every size next to adem's (best runs), and
+    return one row per engine and size."""
+    out = []
+    for (name, w), runs in _group(peer_runs, lambda r: (r["engine"], r["width_R"])).items():
+        ok = [r for r in runs if r.get("ok")]
+        if not ok:
+            log(f"{name} at width {w:g} R FAILED in every run")
+            continue
+        best = min(ok, key=lambda r: r["ns_per_grain_step"])
+        out.append({"engine": name, "width_R": w, "length_R": best["length_R"], "atoms": best["atoms"],
+                    "atoms_lost": best["atoms_lost"], "steps": best["loop_steps"], "ranks": best["ranks"],
+                    "ns_per_grain_step": best["ns_per_grain_step"],
+                    "median_ns_per_grain_step": float(np.median([r["ns_per_grain_step"] for r in ok])),
+                    "runs": len(ok)})
+    ours = sorted((r for r in rows if r["order"] == "sorted"), key=lambda r: r["atoms"]) or \
+        sorted(rows, key=lambda r: r["atoms"])
+    print()
+    print(f"Scaling of the peers ({args.ranks} MPI ranks, the same bodies (grains sorted) and steps as adem's, "
+          f"best and median of {args.peer_repeat} runs taken in adem's rounds)")
+    print(f"{'engine':<22}{'width':>7}{'atoms':>10}{'steps':>7}{'ns/grain-step':>15}{'median':>8}{'atoms lost':>12}")
+    for r in ours:
+        print(f"{'adem (' + r['order'] + ')':<22}{r['width_R']:>6g}R{r['atoms']:>10d}{r['steps']:>7d}"
+              f"{r['ns_per_grain_step']:>15.1f}{r['median_ns_per_grain_step']:>8.1f}")
+    for r in out:
+        print(f"{r['engine']:<22}{r['width_R']:>6g}R{r['atoms']:>10d}{r['steps']:>7d}{r['ns_per_grain_step']:>15.1f}"
+              f"{r['median_ns_per_grain_step']:>8.1f}{r['atoms_lost']:>12d}")
+    series = [("adem", ours)] + [(name, sorted(g, key=lambda r: r["atoms"]))
+                                 for name, g in _group(out, lambda r: r["engine"]).items()]
+    for name, g in series:
+        if len(g) > 1:
+            lo, hi = g[0]["ns_per_grain_step"], g[-1]["ns_per_grain_step"]
+            print(f"  {name}, best runs: {lo:.1f} → {hi:.1f} ns per grain-step from {g[0]['atoms']} to "
+                  f"{g[-1]['atoms']} atoms: {hi / lo:.2f}× ({hi - lo:+.1f} ns)")
+    if any(r["atoms_lost"] for r in out):
+        print("  WARNING: a peer lost atoms: its work per step changed during the run")
+    return out
+
+
+def _group(items, key) -> dict:
+    groups: dict = {}
+    for item in items:
+        groups.setdefault(key(item), []).append(item)
+    return groups
+
+
 def scaling(args) -> None:
     outdir = Path(args.out)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -761,7 +829,9 @@ def scaling(args) -> None:
     else:
         sizes = [(float(w), LENGTH) for w in args.widths.split(",")]
     orders = {"both": ["as-built", "sorted"], "as-built": ["as-built"], "sorted": ["sorted"]}[args.order]
+    peers = scaling_peers(args, outdir) if args.scaling_peers else []
     children = []
+    bodies = []  # per size, for the peers: (width, length, atoms, steps, data files)
     for w, length in sizes:  # each size and order waits in a process of its own, ready to time
         for order in orders:
             cmd = [sys.executable, str(Path(__file__).resolve()), "--scaling-child", str(w), "--scaling-length",
@@ -770,18 +840,37 @@ def scaling(args) -> None:
                    "--builder", args.builder, "--scaling-budget", str(args.scaling_budget),
                    "--min-scaling-steps", str(args.min_scaling_steps), "--wait-quiet", str(args.wait_quiet)]
             cmd += ["--kernel-only"] if args.kernel_only else []
+            writes = bool(peers) and order == orders[-1]
+            cmd += ["--scaling-data", str(outdir.resolve())] if writes else []
             log(f"width {w:g} R, length {length:g} R, {order}: {' '.join(cmd[1:])}")
             proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-            if _scaling_reply(proc, "SCALING_READY") is None:
+            ready = _scaling_reply(proc, "SCALING_READY")
+            if ready is None:
                 log(f"width {w:g} R FAILED (rc {proc.wait()})")
                 continue
             children.append((w, proc))
+            if writes:
+                bodies.append((w, length, ready["atoms"], ready["steps"], ready["data"]))
+    peer_runs = []
+    stream = bench_memory.make_arrays(int(args.stream_rows)) if args.stream_rows > 0 else None
+    bandwidth = []  # per round: bench_memory's stream, the best of a few passes
     for k in range(args.repeat):  # take turns, the other way round every second time
         for w, proc in (children if k % 2 == 0 else children[::-1]):
             proc.stdin.write("run\n")
             proc.stdin.flush()
             if _scaling_reply(proc, "SCALING_RUN") is None:
                 log(f"width {w:g} R: a timed run FAILED")
+        if stream is not None:
+            bandwidth.append(bench_memory.best_pass(stream, args.threads, 5)["gigabytes_per_s"])
+        if k < args.peer_repeat:  # the peers take their turns in the same rounds
+            for w, length, atoms, steps, data in (bodies if k % 2 == 0 else bodies[::-1]):
+                for name, exe, infile, style in peers:
+                    r = time_peer(name, exe, infile, data[style], steps, args.ranks, atoms, outdir.resolve(),
+                                  args.peer_timeout, args.wait_quiet)
+                    r.update(width_R=w, length_R=length)
+                    if r.get("ok"):
+                        r["ns_per_grain_step"] = 1e9 * r["seconds"] / (r["atoms"] * r["loop_steps"])
+                    peer_runs.append(r)
         log(f"round {k + 1} of {args.repeat} done")
     rows = []
     for w, proc in children:
@@ -822,10 +911,22 @@ def scaling(args) -> None:
                   f"{max(costs) / min(costs):.2f}× the cheapest (issue 2 asks for within 1.30×)")
     if any(r["cpu_use_percent"] < 90.0 for r in rows):
         print("  WARNING: rows with CPU use < 90 % were slowed by other processes")
+    if bandwidth:
+        lo, med, hi = min(bandwidth), float(np.median(bandwidth)), max(bandwidth)
+        b = bench_memory.BYTES_PER_ROW
+        print(f"  memory bandwidth in the same rounds (benchmarks/bench_memory.py's stream over "
+              f"{args.stream_rows:.0e} rows, {b} B a row, {args.threads} thread(s)): {lo:.1f} / {med:.1f} / {hi:.1f} "
+              f"GB/s (least / median / most); at those rates the {args.bytes_per_grain_step:g} B a grain-step moves "
+              f"take {args.bytes_per_grain_step / hi:.1f} / {args.bytes_per_grain_step / med:.1f} / "
+              f"{args.bytes_per_grain_step / lo:.1f} ns")
+        del stream
+    peer_rows = _print_peer_scaling(rows, peer_runs, args) if peers else []
     if any(r["fallback"] for r in rows):
         print("  configurations: FALLBACK slabs from benchmarks/_slab.py, not adem.build")
     out = {"mode": "scaling", "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": machine_info(args.threads),
-           "filling": FILLING, "rows": rows, "command": " ".join([sys.executable] + sys.argv)}
+           "filling": FILLING, "rows": rows, "peer_rows": peer_rows, "peer_runs": peer_runs,
+           "stream_gigabytes_per_s_per_round": bandwidth, "bytes_per_grain_step_estimate": args.bytes_per_grain_step,
+           "command": " ".join([sys.executable] + sys.argv)}
     path = outdir / "scaling.json"
     path.write_text(json.dumps(out, indent=2, default=str))
     log(f"wrote {path}")
@@ -869,6 +970,18 @@ def main(argv=None) -> None:
     ap.add_argument("--no-peer-contacts", action="store_true",
                     help="skip the untimed peer runs that count their contacts over the run")
     ap.add_argument("--out", default=str(HERE / "out"), help="output folder (default benchmarks/out)")
+    ap.add_argument("--scaling-peers", action="store_true",
+                    help="--scaling: time LIGGGHTS (bonds held) and LAMMPS on the same bodies and steps too")
+    ap.add_argument("--peer-repeat", type=int, default=3,
+                    help="--scaling-peers: time each peer at every size in the first N of the --repeat rounds "
+                         "(default %(default)s)")
+    ap.add_argument("--stream-rows", type=float, default=3e6,
+                    help="--scaling: time benchmarks/bench_memory.py's stream over this many rows in every round "
+                         "too, for the memory bandwidth the rounds saw (0: don't; default %(default)g)")
+    ap.add_argument("--bytes-per-grain-step", type=float, default=464.0,
+                    help="--scaling: the engine's traffic per grain-step (estimate, benchmarks/README.md) to "
+                         "convert that bandwidth into time (default %(default)g)")
+    ap.add_argument("--scaling-data", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--scaling-child", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--scaling-length", type=float, default=LENGTH, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
