@@ -988,6 +988,10 @@ def main(argv=None) -> None:
     if not 1 <= args.threads <= numba.config.NUMBA_NUM_THREADS:
         ap.error(f"--threads must be in 1..{numba.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS)")
     args.ranks = args.ranks or args.threads
+    if args.scaling_peers and not args.scaling:
+        ap.error("--scaling-peers needs --scaling (the reference run times the peers anyway)")
+    if args.scaling_peers and not 1 <= args.peer_repeat <= args.repeat:
+        ap.error("--peer-repeat must be in 1..--repeat (the peers run in the first rounds of --repeat)")
     if args.scaling_child is not None:
         scaling_child(args)
     elif args.scaling:
