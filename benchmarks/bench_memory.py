@@ -35,6 +35,7 @@ from numba import njit, prange  # noqa: E402
 
 N_WRITTEN, N_READ = 7, 12  # arrays read and written back, arrays only read
 BYTES_PER_ROW = (2 * N_WRITTEN + N_READ) * 8  # moved by one pass, reads and writes
+BYTES_PER_GRAIN_STEP = 464.0  # our estimate of one grain-step's traffic in a large body (benchmarks/README.md)
 
 
 @njit(parallel=True, cache=True)
@@ -80,7 +81,7 @@ def main(argv=None) -> None:
     ap.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
     ap.add_argument("--rows", default="10000,3000000", help="row counts (grains) to time (default %(default)s)")
     ap.add_argument("--repeat", type=int, default=20, help="passes per row count; the best is reported")
-    ap.add_argument("--bytes-per-grain-step", type=float, default=464.0,
+    ap.add_argument("--bytes-per-grain-step", type=float, default=BYTES_PER_GRAIN_STEP,
                     help="the engine's traffic per grain-step to convert into time (default %(default)g B)")
     ap.add_argument("--out", default=str(HERE / "out"))
     args = ap.parse_args(argv)

@@ -347,6 +347,15 @@ def cohesive_liggghts_input(peers_dir, outdir, material) -> Path:
     return path
 
 
+def peer_inputs(peers_dir, outdir, material) -> list:
+    """Every peer as (name, executable, input file, data-file style): LIGGGHTS with the
+    shared input, LIGGGHTS with the bonds held (cohesive_liggghts_input), LAMMPS."""
+    return [("LIGGGHTS", "liggghts", peers_dir / "liggghts.in", "granular"),
+            ("LIGGGHTS-bonds-held", "liggghts", cohesive_liggghts_input(peers_dir, outdir, material).resolve(),
+             "granular"),
+            ("LAMMPS", "lmp", peers_dir / "lammps.in", "sphere")]
+
+
 def find_peers_dir(given):
     for cand in ([Path(given)] if given else []) + [REPO / "shared" / "peers", REPO.parent / "shared" / "peers",
                                                     Path("/work/shared/peers")]:
@@ -545,10 +554,8 @@ def reference(args) -> None:
     if not args.skip_peers:
         ensure_peer_codes()
         peers_dir = find_peers_dir(args.peers_dir)
-        peers = [("LIGGGHTS", "liggghts", peers_dir / "liggghts.in", files["granular"].resolve()),
-                 ("LIGGGHTS-bonds-held", "liggghts", cohesive_liggghts_input(peers_dir, outdir, material).resolve(),
-                  files["granular"].resolve()),
-                 ("LAMMPS", "lmp", peers_dir / "lammps.in", files["sphere"].resolve())]
+        peers = [(name, exe, infile, files[style].resolve())
+                 for name, exe, infile, style in peer_inputs(peers_dir, outdir, material)]
     load = os.getloadavg()[0]
     if load > 0.5:
         log(f"WARNING: 1-min load average is {load:.2f} before timing: other processes share the cores and "
@@ -770,9 +777,8 @@ def scaling_peers(args, outdir) -> list:
     with the bonds held (cohesive_liggghts_input) and LAMMPS, the two whose bonds stay in
     contact, so that their work per step does not depend on how many steps are timed."""
     ensure_peer_codes()
-    peers_dir = find_peers_dir(args.peers_dir)
-    held = cohesive_liggghts_input(peers_dir, outdir, adem.Material.silica()).resolve()
-    return [("LIGGGHTS-bonds-held", "liggghts", held, "granular"), ("LAMMPS", "lmp", peers_dir / "lammps.in", "sphere")]
+    peers = peer_inputs(find_peers_dir(args.peers_dir), outdir, adem.Material.silica())
+    return [peer for peer in peers if peer[0] != "LIGGGHTS"]
 
 
 def _print_peer_scaling(rows, peer_runs, args) -> list:
@@ -919,7 +925,6 @@ def scaling(args) -> None:
               f"GB/s (least / median / most); at those rates the {args.bytes_per_grain_step:g} B a grain-step moves "
               f"take {args.bytes_per_grain_step / hi:.1f} / {args.bytes_per_grain_step / med:.1f} / "
               f"{args.bytes_per_grain_step / lo:.1f} ns")
-        del stream
     peer_rows = _print_peer_scaling(rows, peer_runs, args) if peers else []
     if any(r["fallback"] for r in rows):
         print("  configurations: FALLBACK slabs from benchmarks/_slab.py, not adem.build")
@@ -978,7 +983,7 @@ def main(argv=None) -> None:
     ap.add_argument("--stream-rows", type=float, default=3e6,
                     help="--scaling: time benchmarks/bench_memory.py's stream over this many rows in every round "
                          "too, for the memory bandwidth the rounds saw (0: don't; default %(default)g)")
-    ap.add_argument("--bytes-per-grain-step", type=float, default=464.0,
+    ap.add_argument("--bytes-per-grain-step", type=float, default=bench_memory.BYTES_PER_GRAIN_STEP,
                     help="--scaling: the engine's traffic per grain-step (estimate, benchmarks/README.md) to "
                          "convert that bandwidth into time (default %(default)g)")
     ap.add_argument("--scaling-data", default=None, help=argparse.SUPPRESS)
