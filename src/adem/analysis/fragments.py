@@ -10,28 +10,48 @@ from scipy.spatial import cKDTree
 
 from ..state import Box
 
-__all__ = ["Fragments", "contact_pairs", "fragments"]
+__all__ = ["Fragments", "contact_pairs", "fragments", "minimum_image"]
 
 
-def _into_box(positions: np.ndarray, box: Box, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+def _periods(box: Box | None) -> np.ndarray:
+    """Period per axis [m]: (L_x, L_y, 0) for a :class:`Box` (periodic x, y; open z), zeros
+    for ``box=None`` (open in every direction); 0 means open."""
+    return np.zeros(3) if box is None else np.array([box.lx, box.ly, 0.0])
+
+
+def minimum_image(d, box: Box | None) -> np.ndarray:
+    """Separations ``d`` (..., 3) [m] reduced to the minimum image in the periodic x and y of
+    ``box``; unchanged (a float copy) for ``box=None`` (open box)."""
+    d = np.array(d, dtype=np.float64)
+    periods = _periods(box)
+    wrap = periods > 0
+    d[..., wrap] -= periods[wrap] * np.round(d[..., wrap] / periods[wrap])
+    return d
+
+
+def _into_box(positions: np.ndarray, box: Box | None, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
     """Coordinates inside [0, L) per axis for a periodic cKDTree, and the box lengths L.
 
-    x, y wrap with the periodic box; z is open, so it is shifted to start at 0 and given a
-    period longer than the body by 2 ``cutoff``: no pair can then meet across it.
+    Periodic axes (x, y of a :class:`Box`) wrap; open ones (z, or every axis for
+    ``box=None``) are shifted to start at 0 and given a period longer than the body by
+    2 ``cutoff``: no pair can then meet across it.
     """
     p = np.array(positions, dtype=np.float64)
-    lengths = np.array([box.lx, box.ly, 0.0])
-    for axis in (0, 1):
-        p[:, axis] = np.mod(p[:, axis], lengths[axis])
-        p[p[:, axis] >= lengths[axis], axis] = 0.0        # mod can round up to L
-    p[:, 2] -= p[:, 2].min()
-    lengths[2] = p[:, 2].max() + 2.0 * cutoff
+    lengths = _periods(box)
+    for axis in range(3):
+        if lengths[axis] > 0:
+            p[:, axis] = np.mod(p[:, axis], lengths[axis])
+            p[p[:, axis] >= lengths[axis], axis] = 0.0        # mod can round up to L
+        else:
+            p[:, axis] -= p[:, axis].min()
+            lengths[axis] = p[:, axis].max() + 2.0 * cutoff
     return p, lengths
 
 
-def contact_pairs(positions, radii, box: Box) -> tuple[np.ndarray, np.ndarray]:
+def contact_pairs(positions, radii, box: Box | None) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i < j) of grains in contact, δ = R_i + R_j − d > 0, with the minimum
-    image in the periodic x and y of ``box``.  positions (N, 3) [m], radii (N,) or scalar [m]."""
+    image in the periodic x and y of ``box``; ``box=None`` is an open box (no periodicity).
+    positions (N, 3) [m], radii (N,) or scalar [m]."""
     positions = np.asarray(positions, dtype=np.float64)
     radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), positions.shape[:1])
     if positions.shape[0] < 2:
@@ -40,8 +60,7 @@ def contact_pairs(positions, radii, box: Box) -> tuple[np.ndarray, np.ndarray]:
     wrapped, lengths = _into_box(positions, box, cutoff)
     candidates = cKDTree(wrapped, boxsize=lengths).query_pairs(cutoff, output_type="ndarray")
     i, j = candidates[:, 0], candidates[:, 1]
-    d = wrapped[j] - wrapped[i]
-    d[:, :2] -= lengths[:2] * np.round(d[:, :2] / lengths[:2])      # minimum image in x, y
+    d = minimum_image(wrapped[j] - wrapped[i], box)
     touching = np.einsum("ij,ij->i", d, d) < (radii[i] + radii[j]) ** 2
     return i[touching], j[touching]
 
@@ -75,12 +94,13 @@ class Fragments:
         return self.fraction_outside_largest <= self.threshold
 
 
-def fragments(positions, radii, box: Box, immobile=None, threshold: float = 0.01) -> Fragments:
+def fragments(positions, radii, box: Box | None, immobile=None, threshold: float = 0.01) -> Fragments:
     """Fragments of a body: connected components of its contact network (δ > 0).
 
     Immobile (wall) grains are left out of the graph altogether, so two pieces both
     stuck to the wall count as two fragments, and they do not count in the statistics.
-    positions (N, 3) [m];  radii (N,) or scalar [m];  box : the periodic box;
+    positions (N, 3) [m];  radii (N,) or scalar [m];  box : the periodic box, or None for
+    an open box (no periodicity, e.g. two aggregates colliding in free space);
     immobile : (N,) bool or None (all mobile);  threshold : see :class:`Fragments`
     (default 1 % of the mobile grains).
     """
