@@ -45,7 +45,7 @@ REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import adem  # noqa: E402  (sets NUMBA_THREADING_LAYER=omp before numba loads)
-from adem.engine import cpu as engine_cpu  # noqa: E402
+from adem.engine import base as engine_base  # noqa: E402
 import numba  # noqa: E402
 
 import _slab  # noqa: E402
@@ -684,11 +684,11 @@ def _reset_peak_rss() -> bool:
 
 def _kernel_steps(sim, steps: int) -> None:
     """``steps`` steps of the stepping kernel with its neighbour rebuilds
-    (``Simulation._steps``), without what ``Simulation.run`` does around it per call (state
+    (``sim.engine.advance``), without what ``Simulation.run`` does around it per call (state
     checks, snapshot, copy-back, observers).  For timing only."""
-    sim._set_threads()
-    status = sim._steps(steps)
-    if status != engine_cpu.OK:
+    completed, status = sim.engine.advance(steps)
+    sim.step += completed
+    if status != engine_base.OK:
         raise RuntimeError(f"the kernel stopped with status {status}")
 
 

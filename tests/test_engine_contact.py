@@ -236,9 +236,9 @@ def test_immobile_grains_do_not_move_and_pairs_of_them_do_not_interact():
 
 
 def test_compiled_kernels_use_the_present_source_of_the_contact_law():
-    """Numba caches the kernels of engine/cpu.py (cache=True) under a key of cpu.py's own
+    """Numba caches the kernels of engine/cpu/kernels.py (cache=True) under a key of kernels.py's own
     source: an edit of model/contact.py alone is NOT seen by them (the contact functions
-    are inlined), and the engine silently keeps the old physics until cpu.py changes or
+    are inlined), and the engine silently keeps the old physics until kernels.py changes or
     its __pycache__ is removed.  This compares the engine's forces with the contact law
     called from Python (its helpers compiled from the present contact.py)."""
     import inspect

@@ -266,7 +266,7 @@ def _polydisperse_star():
 
 def _loads_of(state, dt):
     sim = adem.Simulation(state.copy(), dt=dt, threads=1)
-    return sim._g.load[np.argsort(sim._g.order)]
+    return sim.engine.stability_loads()
 
 
 @pytest.mark.parametrize("cluster", [_cuboctahedron, _polydisperse_star])
@@ -288,7 +288,7 @@ def test_limited_damping_of_a_lone_bond_is_the_explicit_one():
     limited = adem.Simulation(state.copy(), dt=DT, threads=1, friction="limited")
     explicit = adem.Simulation(state.copy(), dt=DT, threads=1, friction="explicit")
     norm = _grain_norm(n, R, SILICA.mass, SILICA.moment_of_inertia, (ETA_T, ETA_R, ETA_W))
-    assert limited._g.load == pytest.approx([2 * DT * norm**2] * 2, rel=1e-12)
+    assert limited.engine.stability_loads() == pytest.approx([2 * DT * norm**2] * 2, rel=1e-12)
     assert np.array_equal(limited.forces, explicit.forces) and np.array_equal(limited.torques, explicit.torques)
 
 
@@ -298,7 +298,7 @@ def test_limited_damping_scales_a_crowded_contact_by_the_closed_form_factor():
     state = _cuboctahedron()
     state.velocities[1] = 1e-3 * np.cross(state.positions[1] - state.positions[0], [0, 0, 1]) / R
     limited = adem.Simulation(state.copy(), dt=DT, threads=1)
-    loads = limited._g.load[np.argsort(limited._g.order)]
+    loads = limited.engine.stability_loads()
     explicit = adem.Simulation(state.copy(), dt=DT, threads=1, friction="explicit")
     factor = STABILITY_BOUND / max(loads[0], loads[1])
     assert 0 < factor < 1

@@ -53,7 +53,7 @@ def test_periodic_pair_saves_its_shift_in_metres_and_resumes_bitwise(tmp_path):
     resumed_from = adem.Simulation(colliding_pair(speed, 0.4, spins=_spins(speed), center=corner), dt=DT, threads=1)
     straight.run(300)
     resumed_from.run(120)
-    pi, pj, sx, sy = resumed_from._pairs
+    pi, pj, sx, sy = resumed_from.engine._pairs
     assert pi.dtype == pj.dtype == np.int32 and sx.dtype == sy.dtype == np.int8
     assert sx[0] != 0 and sy[0] != 0, "the pair must straddle the corner of the box"
     path = tmp_path / "periodic.h5"
@@ -61,7 +61,7 @@ def test_periodic_pair_saves_its_shift_in_metres_and_resumes_bitwise(tmp_path):
     with h5py.File(path) as h:
         assert h["sim/shift_x"][0] == sx[0] * box.lx and h["sim/shift_y"][0] == sy[0] * box.ly
     resumed = adem.Simulation.load(path)
-    for got, want in zip(resumed._pairs, resumed_from._pairs):
+    for got, want in zip(resumed.engine._pairs, resumed_from.engine._pairs):
         np.testing.assert_array_equal(got, want)
         assert got.dtype == want.dtype
     resumed.run(180)
@@ -133,7 +133,7 @@ def test_two_work_chunks_with_halo_buffers_give_the_one_chunk_trajectory():
     state.velocities[~state.immobile] = (0.0, 0.0, -0.5)
     one = adem.Simulation(state.copy(), dt=DT, threads=1)
     two = adem.Simulation(state.copy(), dt=DT, threads=2)
-    assert two._halo_f.shape[1] > 0  # the halo path is exercised
+    assert two.engine._halo_f.shape[1] > 0  # the halo path is exercised
     one.run(3000)
     two.run(3000)
     scale = np.abs(one.state.positions).max()

@@ -1,4 +1,4 @@
-"""Rows between the user's order and the engine's (adem.engine.reorder) against NumPy's
+"""Rows between the user's order and the engine's (adem.engine.cpu.reorder) against NumPy's
 fancy indexing, and a Simulation that takes up what the user changed between runs."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import adem
-from adem.engine import reorder
+from adem.engine.cpu import reorder
 from helpers import DT, impact_setup
 
 
@@ -39,10 +39,10 @@ def test_rows_with_nan_never_match_as_in_array_equal():
 def test_a_velocity_changed_between_runs_is_taken_up():
     sim = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=2)
     sim.run(10)
-    assert not sim._g.differs(sim.state, sim.external_force)
+    assert not sim.engine._g.differs(sim.state, sim.external_force)
     v = sim.state.velocities[3].copy()
     sim.state.velocities[3] += (0.0, 0.0, 5.0)
-    assert sim._g.differs(sim.state, sim.external_force)
+    assert sim.engine._g.differs(sim.state, sim.external_force)
     sim.run(1)
     assert sim.state.velocities[3, 2] > v[2] + 4.0
-    assert not sim._g.differs(sim.state, sim.external_force)
+    assert not sim.engine._g.differs(sim.state, sim.external_force)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import adem
+from adem.engine.cpu import kernels
 from helpers import DT, PAIR_BOX, R, SILICA, bonded_pair, colliding_pair, impact_setup, tree_aggregate
 
 
@@ -60,7 +61,7 @@ def test_checkpoint_restart_continues_bitwise_identically(tmp_path):
     path = tmp_path / "mid.h5"
     interrupted.save(path)
     resumed = adem.Simulation.load(path)
-    assert resumed.step == 250 and resumed.n_chunks == 2
+    assert resumed.step == 250 and resumed.engine.n_chunks == 2
     resumed.run(350)
     _assert_bitwise(straight, resumed)
     # and the interrupted run itself goes on unchanged after saving
@@ -68,7 +69,7 @@ def test_checkpoint_restart_continues_bitwise_identically(tmp_path):
     _assert_bitwise(straight, interrupted)
     # on fewer threads the saved work-chunk count is kept, and with it the bits
     single = adem.Simulation.load(path, threads=1)
-    assert single.n_chunks == 2
+    assert single.engine.n_chunks == 2
     single.run(350)
     _assert_bitwise(straight, single)
 
@@ -204,11 +205,12 @@ def test_energy_gaining_integration_at_too_large_a_time_step_is_refused():
 def _rechunked(sim, n_chunks):
     """The simulation with its pairs split into ``n_chunks`` work chunks (an engine
     internal: normally one per thread), so that chunks are shorter than a pair's span."""
-    sim.n_chunks = n_chunks
-    sim._chunk_acc = np.zeros((n_chunks, adem.engine.cpu._N_CHUNK_ACC))
-    sim._scratch = adem.engine.cpu.scratch_buffer(n_chunks)
-    sim._counts = np.zeros((n_chunks, 2), dtype=np.int64)
-    sim._chunk_pairs()
+    engine = sim.engine
+    engine.n_chunks = n_chunks
+    engine._chunk_acc = np.zeros((n_chunks, kernels._N_CHUNK_ACC))
+    engine._scratch = kernels.scratch_buffer(n_chunks)
+    engine._counts = np.zeros((n_chunks, 2), dtype=np.int64)
+    engine._chunk_pairs()
     return sim
 
 
@@ -219,7 +221,7 @@ def test_many_short_work_chunks_give_the_one_chunk_trajectory(n_chunks):
     with its rebuilds, still follows the one-chunk run to round-off."""
     one = adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=1)
     many = _rechunked(adem.Simulation(impact_setup(25, np.random.default_rng(8), 0.7), dt=DT, threads=1), n_chunks)
-    assert np.any(many._reached > many._owner_end) or n_chunks == 2  # a chunk's pairs reach past the next chunk
+    assert np.any(many.engine._reached > many.engine._owner_end) or n_chunks == 2  # a chunk's pairs reach past the next chunk
     one.run(1500)
     many.run(1500)
     assert many.rebuilds == one.rebuilds > 1

@@ -1,4 +1,4 @@
-"""The contact law of the pair pass compiles to SIMD code (adem.engine.cpu.pair_forces).
+"""The contact law of the pair pass compiles to SIMD code (adem.engine.cpu.kernels.pair_forces).
 
 The law in adem/model/contact.py is vectorised by LLVM only while it keeps to a few rules
 (one return statement per function, no loops, no array handed into it, no array sliced
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import adem
-from adem.engine import cpu
+from adem.engine.cpu import kernels as cpu
 
 
 X86 = pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="checks x86 instructions")
@@ -55,7 +55,7 @@ def test_contact_law_runs_on_vectors():
     # signed index (wrap-around check) makes them scatters and the pass a third slower
     scatters = re.findall(r"\bvp?scatter\w+", asm)
     assert not scatters, f"pair_forces stores {len(scatters)} vectors by scatter: is an index in its loops signed?"
-    # and the grains' rows are asked for ahead of their end of step (adem.engine.prefetch)
+    # and the grains' rows are asked for ahead of their end of step (adem.engine.cpu.prefetch)
     assert re.search(r"\bprefetcht0\b", asm), "pair_forces issues no software prefetch"
 
 

@@ -36,7 +36,9 @@ import os
 import numpy as np
 from numba import njit, prange
 
-from ..model import contact
+from ...model import contact
+from ..base import (DISS_NORMAL, DISS_ROLLING, DISS_SLIDING, DISS_TWISTING, MAX_OVERLAP, NEEDS_REBUILD, OK,
+                    OVERLAP_EXCESS, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP)
 from .prefetch import prefetch
 
 
@@ -47,14 +49,14 @@ def _drop_stale_cache() -> None:
     cache = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(here, "__pycache__")
     with open(contact.__file__, "rb") as fh:
         digest = hashlib.sha256(fh.read()).hexdigest()
-    marker = os.path.join(cache, "cpu.contact-law.sha256")
+    marker = os.path.join(cache, "kernels.contact-law.sha256")
     try:
         with open(marker) as fh:
             if fh.read() == digest:
                 return
     except OSError:
         pass
-    for stale in glob.glob(os.path.join(cache, "**", "cpu.*.nb[ic]"), recursive=True):
+    for stale in glob.glob(os.path.join(cache, "**", "kernels.*.nb[ic]"), recursive=True):
         try:
             os.remove(stale)
         except OSError:
@@ -77,18 +79,6 @@ for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energ
 _pair = njit(cache=True, inline="always", error_model="numpy")(contact.pair_interaction)
 _closing = njit(cache=True, inline="always")(contact.closing_power)
 
-# status codes returned by advance()
-OK = 0
-NEEDS_REBUILD = 1
-UNSTABLE_OVERLAP = 2
-UNSTABLE_NONFINITE = 3
-
-# layout of the accumulator vector ``acc``
-DISS_NORMAL, DISS_SLIDING, DISS_ROLLING, DISS_TWISTING = 0, 1, 2, 3  # energies dissipated so far [J]
-ELASTIC, ADHESIVE = 4, 5                                            # at the last force evaluation [J]
-WALL_FX, WALL_FY, WALL_FZ = 6, 7, 8                                 # force of mobile grains on the wall [N]
-CONTACTS, MAX_OVERLAP, OVERLAP_EXCESS = 9, 10, 11                   # count, δ_max [m], max δ − limit·min(R_i, R_j)
-N_ACC = 12
 _N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, spare
 
 

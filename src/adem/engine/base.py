@@ -1,0 +1,128 @@
+"""The one door every backend's engine has (shared/architecture.md, "Backends").
+
+``adem.Simulation`` owns the user's State, the observers, save/load, the time-step and
+overlap checks and the instability guard; it asks an engine (one per backend, in
+``engine/cpu/`` and ``engine/cuda/``) to advance n steps, to rebuild its neighbour list,
+to give observables, to hand back the state, and to snapshot, restore and checkpoint its
+own memory.  Chunks, halos, pair-memory tables and device buffers stay inside the
+engine.  Both backends share the status codes, the accumulator layout and the
+checkpoint's fields below, so that a checkpoint written by one continues on the other.
+"""
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+
+from ..state import State
+
+# status codes of Engine.advance
+OK = 0
+NEEDS_REBUILD = 1       # (inside an engine only)
+UNSTABLE_OVERLAP = 2
+UNSTABLE_NONFINITE = 3
+
+# layout of the accumulator vector ``acc`` of every engine
+DISS_NORMAL, DISS_SLIDING, DISS_ROLLING, DISS_TWISTING = 0, 1, 2, 3  # energies dissipated so far [J]
+ELASTIC, ADHESIVE = 4, 5                                            # at the last force evaluation [J]
+WALL_FX, WALL_FY, WALL_FZ = 6, 7, 8                                 # force of mobile grains on the wall [N]
+CONTACTS, MAX_OVERLAP, OVERLAP_EXCESS = 9, 10, 11                   # count, δ_max [m], max δ − limit·min(R_i, R_j)
+N_ACC = 12
+
+# the engine's part of a checkpoint (HDF5 group "sim"): per grain in the engine's order
+# ``order`` (internal grain k is grain order[k] of the State), the half pair list in those
+# indices with its shifts in metres, the pair memory as a (pairs, contact.N_MEMORY) table
+CHECKPOINT_ARRAYS = ("acc", "x_ref", "order", "pair_memory", "stability_load", "pair_i", "pair_j", "shift_x",
+                     "shift_y")
+
+
+class BackendUnavailable(RuntimeError):
+    """The backend asked for cannot run on this machine (no GPU, or its package missing)."""
+
+
+class Engine(abc.ABC):
+    """Advances grains with velocity Verlet under the contact law of adem.model.contact.
+
+    Made from the user's State (grains in the user's order), the force and torque arrays
+    it hands the state back into, the external forces, the law's parameter vector
+    (Simulation.params), dt [s], skin [m], the overlap limit (a fraction of the smaller
+    radius) and, to continue a saved run, the arrays and attributes of a checkpoint.
+    """
+
+    name: str = ""
+    rebuilds: int = 0  # neighbour-list builds so far
+
+    @abc.abstractmethod
+    def advance(self, nsteps: int) -> tuple[int, int]:
+        """Up to ``nsteps`` steps, with the neighbour rebuilds they need.  Returns
+        (completed steps, status): OK, or an UNSTABLE status with the state suspect (the
+        caller restores a snapshot)."""
+
+    @abc.abstractmethod
+    def rebuild(self) -> None:
+        """Wrap into the box, re-order, rebuild the pair list (closing the old one)."""
+
+    @abc.abstractmethod
+    def kinetic_energies(self) -> tuple[float, float]:
+        """(translational, rotational) kinetic energy [J]."""
+
+    @abc.abstractmethod
+    def accumulators(self) -> np.ndarray:
+        """The accumulator vector (layout above), a copy."""
+
+    @abc.abstractmethod
+    def pull(self, state: State, forces: np.ndarray, torques: np.ndarray) -> None:
+        """Write positions, velocities, spins, images, forces and torques into the user's
+        arrays (the user's grain order)."""
+
+    @abc.abstractmethod
+    def take_up(self, state: State, forces: np.ndarray, torques: np.ndarray, external_force: np.ndarray) -> bool:
+        """If the user changed the state or the external forces since the engine last
+        saw them, start again from them (and the last forces and torques, user order)
+        with a fresh pair list, and return True; the caller then evaluates."""
+
+    @abc.abstractmethod
+    def evaluate(self) -> int:
+        """Forces and torques at the present state without moving anything (not a time
+        step: nothing is dissipated).  Returns the number of grains with a non-finite
+        force or torque."""
+
+    @abc.abstractmethod
+    def pair_overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(i, j, δ) of every listed pair: grain indices in the user's order and the
+        overlap R_i + R_j − d [m] (minimum image)."""
+
+    @abc.abstractmethod
+    def stability_loads(self) -> np.ndarray:
+        """Each grain's stability load (adem.model.contact.stability_loads) in the
+        user's order."""
+
+    @abc.abstractmethod
+    def snapshot(self) -> object:
+        """Everything needed to come back to the present step (restore)."""
+
+    @abc.abstractmethod
+    def restore(self, snapshot: object) -> None:
+        """Back to a snapshot's step."""
+
+    @abc.abstractmethod
+    def checkpoint(self) -> tuple[dict, dict]:
+        """(arrays, attributes) of the engine's memory, for Simulation.save; the arrays
+        are CHECKPOINT_ARRAYS."""
+
+
+def observables(acc: np.ndarray, kinetic: tuple[float, float]) -> dict:
+    """Energies [J], contact statistics and the wall force [N] from an engine's
+    accumulators and its kinetic energies (translational, rotational) [J]."""
+    et, er = kinetic
+    dissipated = {f"dissipated_{name}": float(acc[k]) for name, k in (
+        ("normal", DISS_NORMAL), ("sliding", DISS_SLIDING), ("rolling", DISS_ROLLING), ("twisting", DISS_TWISTING))}
+    total_dissipated = sum(dissipated.values())
+    return {
+        "kinetic_translational": et, "kinetic_rotational": er, "kinetic": et + er,
+        "elastic": float(acc[ELASTIC]), "adhesive": float(acc[ADHESIVE]), **dissipated,
+        "dissipated": total_dissipated,
+        "total_energy": float(et + er + acc[ELASTIC] + acc[ADHESIVE] + total_dissipated),
+        "contacts": int(acc[CONTACTS]), "max_overlap": float(acc[MAX_OVERLAP]),
+        "wall_force": acc[WALL_FX:WALL_FZ + 1].copy(),
+    }

@@ -1,0 +1,277 @@
+"""The CPU engine: the compiled kernels of ``kernels`` on the grains in space order, with
+their pair list, work chunks, halos and pair memory (everything Simulation must not see)."""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ...model import contact
+from ...state import State
+from ..base import N_ACC, NEEDS_REBUILD, OK, Engine
+from . import kernels, neighbors, reorder
+
+# A second thread pays from about 1000 grains on: at 1042 grains 40 against 53 ns per
+# grain-step, at 380 grains 66 against 62 (2 cores, the quick impact, best of 3).
+GRAINS_PER_THREAD = 500
+
+
+def default_threads(n_grains: int) -> int:
+    """One thread per GRAINS_PER_THREAD grains, at least one, at most all cores."""
+    return max(1, min(numba.config.NUMBA_NUM_THREADS, n_grains // GRAINS_PER_THREAD))
+
+
+class CpuEngine(Engine):
+    """Numba kernels on the CPU (kernels.py has how a step runs).
+
+    threads : Numba threads (default: one per 500 grains, at most all cores); also fixes
+        the number of work chunks, and results are bitwise reproducible for a given count.
+        A checkpoint keeps its chunk count, and with it the bits, on any thread count.
+    """
+
+    name = "cpu"
+
+    def __init__(self, state: State, forces, torques, external_force, params, *, dt: float, skin: float,
+                 max_overlap: float, threads: int | None = None, rebuild_every_step: bool = False,
+                 checkpoint: dict | None = None):
+        n = len(state)
+        self.threads = int(threads) if threads is not None else default_threads(n)
+        if not 1 <= self.threads <= numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {threads!r}")
+        neighbors.check_box(state.box.lx, state.box.ly, float(state.radii.max()), skin)
+        self.box = state.box
+        self.params = params
+        self.dt = dt
+        self.skin = skin
+        self.max_overlap = max_overlap
+        self.rebuild_every_step = rebuild_every_step
+        self.n_chunks = self.threads if checkpoint is None else int(checkpoint["n_chunks"])
+        self._chunk_acc = np.zeros((self.n_chunks, kernels._N_CHUNK_ACC))
+        self._scratch = kernels.scratch_buffer(self.n_chunks)
+        self._cur = np.zeros(1, dtype=np.int64)  # which set of self._memory holds the last evaluation
+        self._counts = np.zeros((self.n_chunks, 2), dtype=np.int64)  # per chunk: non-finite, moved grains
+        if checkpoint is None:
+            self._acc = np.zeros(N_ACC)
+            self.rebuilds = 0
+            self._g = _Grains(state, forces, torques, external_force, np.arange(n))
+            self._rebuild(close=False)
+            self._start_loads()
+        else:
+            self._restore(state, forces, torques, external_force, checkpoint)
+        self._step_kernel(0, False)  # compiled (or loaded from the cache) now, not in the first run's time
+
+    # ------------------------------------------------------------------ the pair list
+    def _rebuild(self, close: bool = True) -> None:
+        """Wrap into the box, re-order the grains in space, rebuild the pair list.  With
+        ``close``, the pairs of the old list first book the rest of their dissipated work."""
+        g = self._g
+        box = self.box
+        if close:
+            kernels.close_pairs(g.x, g.v, g.w, g.radii, *self._pair_list(), self.params,
+                                self._memory[self._cur[0]], self._acc, self.dt)
+        neighbors.wrap_positions(g.x, g.images, box.lx, box.ly)
+        g.permute(neighbors.spatial_order(g.x, g.radii, box.lx, box.ly, self.skin))
+        self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
+        self._x_ref = g.x.copy()
+        self._chunk_pairs()
+        self._memory = kernels.memory_rows(len(self._pairs[0]))
+        self.rebuilds += 1
+
+    def rebuild(self) -> None:
+        self._rebuild()
+
+    def _pair_list(self) -> tuple:
+        """The pair list as the kernels take it: i, j (int32), the periodic shifts of j in
+        units of the box (int8), the box lengths lx, ly [m]."""
+        return (*self._pairs, self.box.lx, self.box.ly)
+
+    def _pair_shifts(self) -> tuple:
+        """The periodic shifts (x, y) of every listed pair's j [m]."""
+        return self._pairs[2] * self.box.lx, self._pairs[3] * self.box.ly
+
+    def _start_loads(self) -> None:
+        """Each grain's friction norm and the stability loads of its present contacts (the
+        engine updates them at every force evaluation), for the limited friction."""
+        g = self._g
+        g.norm = math.sqrt(self.dt) * contact.grain_damping_norm(g.inv_m, g.inv_i, g.radii, *self.params[5:8])
+        pi, pj = self._pairs[:2]
+        touching = self._overlaps() > 0.0
+        g.load = contact.stability_loads(g.norm, pi[touching], pj[touching])
+        g.load_next = np.zeros(len(g.x))
+
+    def _chunk_pairs(self) -> None:
+        """Split the pair list into the work chunks, with their halo buffers."""
+        self._bounds, self._owner_end, halo, self._reached = kernels.pair_chunks(self._pairs[0], self._pairs[1],
+                                                                               len(self._g.x), self.n_chunks)
+        self._halo_f = np.zeros((self.n_chunks, halo, 4))  # force (3) and stability load
+        self._halo_t = np.zeros((self.n_chunks, halo, 3))
+
+    def _overlaps(self) -> np.ndarray:
+        """δ = R_i + R_j − |x_j − x_i| (minimum image) of every listed pair [m] (NumPy)."""
+        g = self._g
+        pi, pj = self._pairs[:2]
+        d = g.x[pj] - g.x[pi]
+        sx, sy = self._pair_shifts()
+        d[:, 0] += sx
+        d[:, 1] += sy
+        return g.radii[pi] + g.radii[pj] - np.linalg.norm(d, axis=1)
+
+    def pair_overlaps(self) -> tuple:
+        order = self._g.order
+        return order[self._pairs[0]], order[self._pairs[1]], self._overlaps()
+
+    def stability_loads(self) -> np.ndarray:
+        out = np.empty_like(self._g.load)
+        out[self._g.order] = self._g.load
+        return out
+
+    # ------------------------------------------------------------------ stepping
+    def evaluate(self) -> int:
+        g = self._g
+        numba.set_num_threads(self.threads)
+        return kernels.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.has_ext, g.radii, g.immobile,
+                                       *self._pair_list(), self._bounds, self.params, self._memory, self._cur, g.norm,
+                                       g.load, g.load_next, self._owner_end, self._halo_f, self._halo_t,
+                                       self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
+
+    def _step_kernel(self, nsteps: int, resume: bool) -> tuple:
+        """kernels.advance on this engine's arrays: (completed steps, status)."""
+        g = self._g
+        return kernels.advance(
+            nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.has_ext,
+            g.inv_m, g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
+            self._reached, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end,
+            self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
+
+    def advance(self, nsteps: int) -> tuple[int, int]:
+        numba.set_num_threads(self.threads)
+        resume = False
+        done = 0
+        while nsteps > 0:
+            completed, status = self._step_kernel(nsteps, resume)
+            done += completed
+            nsteps -= completed
+            if status == NEEDS_REBUILD:
+                self._rebuild()
+                resume = True
+            elif status != OK:
+                return done, status
+            else:
+                resume = False
+        return done, OK
+
+    # ------------------------------------------------------------------ state and observables
+    def kinetic_energies(self) -> tuple[float, float]:
+        g = self._g
+        return kernels.kinetic_energies(g.v, g.w, g.masses, g.inertia)
+
+    def accumulators(self) -> np.ndarray:
+        return self._acc.copy()
+
+    def pull(self, state: State, forces, torques) -> None:
+        self._g.pull(state, forces, torques)
+
+    def take_up(self, state: State, forces, torques, external_force) -> bool:
+        if not self._g.differs(state, external_force):
+            return False
+        self._g = _Grains(state, forces, torques, external_force, self._g.order)
+        self._rebuild(close=False)
+        self._start_loads()
+        return True
+
+    # ------------------------------------------------------------------ snapshots and checkpoints
+    def snapshot(self) -> dict:
+        return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
+                    chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reached),
+                    memory=self._memory[self._cur[0]].copy(), cur=self._cur.copy(), rebuilds=self.rebuilds)
+
+    def restore(self, snap: dict) -> None:
+        self._g = snap["grains"]
+        self._acc[:] = snap["acc"]
+        self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
+        self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reached = snap["chunks"]
+        self._cur[:] = snap["cur"]
+        self._memory = kernels.memory_rows(len(self._pairs[0]))  # the other set is written before it is read
+        self._memory[self._cur[0]] = snap["memory"]
+        self.rebuilds = snap["rebuilds"]
+        self._halo_f[:] = 0.0
+        self._halo_t[:] = 0.0
+
+    def checkpoint(self) -> tuple[dict, dict]:
+        arrays = {"acc": self._acc, "x_ref": self._x_ref, "order": self._g.order,
+                  "pair_memory": kernels.memory_table(self._memory[self._cur[0]], len(self._pairs[0])),
+                  "stability_load": self._g.load, "pair_i": self._pairs[0], "pair_j": self._pairs[1]}
+        # the shifts saved in m, as files before int8 shifts had them
+        arrays["shift_x"], arrays["shift_y"] = self._pair_shifts()
+        return arrays, {"n_chunks": self.n_chunks, "rebuilds": self.rebuilds}
+
+    def _restore(self, state: State, forces, torques, external_force, ck: dict) -> None:
+        self._g = _Grains(state, forces, torques, external_force, ck["order"])
+        self._acc = np.ascontiguousarray(ck["acc"])
+        self._x_ref = np.ascontiguousarray(ck["x_ref"])
+        box = self.box
+        self._pairs = (ck["pair_i"].astype(np.int32), ck["pair_j"].astype(np.int32),
+                       np.rint(ck["shift_x"] / box.lx).astype(np.int8), np.rint(ck["shift_y"] / box.ly).astype(np.int8))
+        self._chunk_pairs()
+        self._start_loads()
+        if "stability_load" in ck:  # files written before the limited friction recompute them
+            self._g.load = np.ascontiguousarray(ck["stability_load"])
+        self._memory = kernels.memory_rows(len(self._pairs[0]))
+        kernels.set_memory_table(self._memory[0], ck["pair_memory"])  # saved as (pairs, N_MEMORY)
+        self._cur[0] = 0
+        self.rebuilds = int(ck["rebuilds"])
+
+
+class _Grains:
+    """Per-grain arrays in the engine's order (grains sorted in space at every neighbour
+    rebuild); internal grain k is grain ``order[k]`` of the user's State."""
+
+    _ARRAYS = ("x", "v", "w", "images", "radii", "densities", "immobile", "f", "t", "f_ext",
+               "masses", "inertia", "inv_m", "inv_i", "order", "norm", "load", "load_next")
+
+    def __init__(self, state: State, forces, torques, f_ext, order):
+        o = np.ascontiguousarray(order, dtype=np.int64)
+        self.order = o.copy()
+        self.x, self.v, self.w = state.positions[o], state.velocities[o], state.angular_velocities[o]
+        self.images, self.radii, self.densities = state.images[o], state.radii[o], state.densities[o]
+        self.immobile = state.immobile[o]
+        self.v[self.immobile] = 0.0
+        self.w[self.immobile] = 0.0
+        self.f, self.t, self.f_ext = forces[o], torques[o], np.ascontiguousarray(f_ext, dtype=np.float64)[o]
+        self.has_ext = bool(np.any(self.f_ext != 0.0))  # else the kernels need not read f_ext
+        self.masses, self.inertia = state.masses[o], state.moments_of_inertia[o]
+        self.inv_m = np.where(self.immobile, 0.0, 1.0 / self.masses)
+        self.inv_i = np.where(self.immobile, 0.0, 1.0 / self.inertia)
+        # friction norms and stability loads (CpuEngine._start_loads), the next loads' sums
+        self.norm, self.load, self.load_next = np.zeros(len(o)), np.zeros(len(o)), np.zeros(len(o))
+
+    def permute(self, perm) -> None:
+        for name in self._ARRAYS:
+            setattr(self, name, getattr(self, name)[perm])
+
+    # What the kernels and a neighbour rebuild change in place; the other arrays are only
+    # ever replaced (permute, CpuEngine._start_loads), never written into.
+    _CHANGED_IN_PLACE = ("x", "v", "w", "images", "f", "t", "load", "load_next")
+
+    def copy(self) -> "_Grains":
+        """A copy that owns the arrays the engine changes in place and shares the others."""
+        new = _Grains.__new__(_Grains)
+        for name in self._ARRAYS:
+            a = getattr(self, name)
+            setattr(new, name, a.copy() if name in self._CHANGED_IN_PLACE else a)
+        new.has_ext = self.has_ext
+        return new
+
+    def pull(self, state: State, forces, torques) -> None:
+        """Write the engine's arrays back into the user's order."""
+        for user, mine in ((state.positions, self.x), (state.velocities, self.v), (state.angular_velocities, self.w),
+                           (state.images, self.images), (forces, self.f), (torques, self.t)):
+            reorder.scatter_rows(user, self.order, mine)
+
+    def differs(self, state: State, f_ext) -> bool:
+        """Whether the user's arrays no longer match the engine's."""
+        pairs = ((state.positions, self.x), (state.velocities, self.v), (state.angular_velocities, self.w),
+                 (state.images, self.images), (state.radii, self.radii), (state.densities, self.densities),
+                 (state.immobile, self.immobile), (f_ext, self.f_ext))
+        return not all(reorder.rows_match(user, self.order, mine) for user, mine in pairs)
