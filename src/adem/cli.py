@@ -11,16 +11,37 @@ import sys
 __all__ = ["main"]
 
 
+_BUILD_OPTIONS = {"cuboid": ("length", "width", "filling"), "sphere": ("radius", "filling"),
+                  "bpca": ("grains",), "bcca": ("grains",)}
+"""The shape options each ``adem build --shape`` needs (and the only ones it takes)."""
+
+
 def _cmd_build(args) -> None:
-    from .build import porous_cuboid, save_body
+    from .build import bcca_aggregate, bpca_aggregate, porous_cuboid, porous_sphere, save_body
     from .model.material import Material
 
+    needed = _BUILD_OPTIONS[args.shape]
+    missing = [f"--{name}" for name in needed if getattr(args, name) is None]
+    if missing:
+        raise ValueError(f"--shape {args.shape} needs {', '.join(missing)}")
+    extra = sorted({o for names in _BUILD_OPTIONS.values() for o in names} - set(needed))
+    given = [f"--{name}" for name in extra if getattr(args, name) is not None]
+    if given:
+        raise ValueError(f"--shape {args.shape} takes no {', '.join(given)} (it takes "
+                         f"{', '.join('--' + name for name in needed)})")
     if os.path.exists(args.output) and not args.force:
         raise SystemExit(f"adem build: {args.output} exists; use --force to replace it")
     material = Material.silica(surface_energy=args.surface_energy)
-    body = porous_cuboid(args.length, args.width, args.filling, args.seed, material=material)
+    if args.shape == "cuboid":
+        body = porous_cuboid(args.length, args.width, args.filling, args.seed, material=material)
+    elif args.shape == "sphere":
+        body = porous_sphere(args.radius, args.filling, args.seed, material=material)
+    else:
+        body = (bpca_aggregate if args.shape == "bpca" else bcca_aggregate)(args.grains, args.seed,
+                                                                             material=material)
     save_body(body, args.output)
-    print(f"{body.n} grains, filling factor {body.filling:.6f}, box {body.box.lx:.4e} × {body.box.ly:.4e} × "
+    filling = "" if body.filling_target is None else f", filling factor {body.filling:.6f}"
+    print(f"{body.n} grains{filling}, box {body.box.lx:.4e} × {body.box.ly:.4e} × "
           f"{body.box.lz:.4e} m → {args.output}")
 
 
@@ -111,10 +132,16 @@ def parser() -> argparse.ArgumentParser:
                                 "and wall impacts (SI units; command-line lengths in grain radii).")
     sub = p.add_subparsers(dest="command", required=True)
 
-    b = sub.add_parser("build", help="build a porous cuboid body and save it (HDF5)")
-    b.add_argument("--length", type=float, required=True, help="along z, in grain radii")
-    b.add_argument("--width", type=float, required=True, help="periodic x and y, in grain radii")
-    b.add_argument("--filling", type=float, required=True, help="target global filling factor")
+    b = sub.add_parser("build", help="build a body (porous cuboid or sphere, BPCA or BCCA aggregate) and save it "
+                       "(HDF5)")
+    b.add_argument("--shape", choices=tuple(_BUILD_OPTIONS), default="cuboid",
+                   help="cuboid (default): periodic porous slab; sphere: open porous sphere; bpca, bcca: open "
+                   "ballistic aggregates")
+    b.add_argument("--length", type=float, help="cuboid: along z, in grain radii")
+    b.add_argument("--width", type=float, help="cuboid: periodic x and y, in grain radii")
+    b.add_argument("--radius", type=float, help="sphere: its radius, in grain radii")
+    b.add_argument("--filling", type=float, help="cuboid, sphere: target global filling factor")
+    b.add_argument("--grains", type=int, help="bpca, bcca: number of grains (bcca: a power of two)")
     b.add_argument("--seed", type=int, default=1)
     b.add_argument("--surface-energy", type=float, default=0.025, help="γ [J/m²] (sets δ_eq of the bonds)")
     b.add_argument("--output", required=True)

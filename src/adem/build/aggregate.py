@@ -100,9 +100,12 @@ class Body:
 
     @property
     def filling(self) -> float:
-        """Global filling factor N V_grain / (L_x L_y L_z) of the box volume [-]."""
+        """Global filling factor N V_grain / V [-]: V is the sphere of a porous sphere
+        (``parameters["sphere_radius"]``), otherwise the box volume L_x L_y L_z."""
         box = self.box
-        return float(np.sum(4.0 / 3.0 * np.pi * self.state.radii**3) / (box.area * box.lz))
+        sphere = self.parameters.get("sphere_radius")
+        volume = box.area * box.lz if sphere is None else _grain_volume(sphere)
+        return float(np.sum(4.0 / 3.0 * np.pi * self.state.radii**3) / volume)
 
 
 # --- compiled growth kernel ---------------------------------------------------------
@@ -216,7 +219,19 @@ def _wrap(x, period):
 
 
 @numba.njit(cache=True)
-def _try_attach(i, n, positions, rng, bond, max_failed, z_lo, z_hi, buf, grid):
+def _inside(x, region):
+    """Whether centre ``x`` [m] is allowed: region = (z_lo, z_hi, c_x, c_y, c_z, r_max²), i.e.
+    z_lo ≤ x_z ≤ z_hi and |x − c|² ≤ r_max² (r_max = ∞: no ball)."""
+    if not region[0] <= x[2] <= region[1]:
+        return False
+    d2 = 0.0
+    for d in range(3):
+        d2 += (x[d] - region[2 + d]) ** 2
+    return d2 <= region[5]
+
+
+@numba.njit(cache=True)
+def _try_attach(i, n, positions, rng, bond, max_failed, region, buf, grid):
     """Try up to ``max_failed`` random directions to place grain n touching grain i.
 
     On success the new centre is in ``positions[n]`` and True is returned.
@@ -231,15 +246,23 @@ def _try_attach(i, n, positions, rng, bond, max_failed, z_lo, z_hi, buf, grid):
         x[1] = positions[i, 1] + bond * sin_t * np.sin(phi)
         x[2] = positions[i, 2] + bond * cos_t
         _wrap(x, period)
-        if z_lo <= x[2] <= z_hi and _scan(positions, x, bond * bond, i, True, buf, grid) == 0:
+        if _inside(x, region) and _scan(positions, x, bond * bond, i, True, buf, grid) == 0:
             return True
     return False
 
 
 @numba.njit(cache=True)
+def _insert(n, positions, grid):
+    """Enter grain n into the cell list of ``grid``."""
+    head, nxt = grid[0], grid[1]
+    cell = _cell_id(positions[n], grid)
+    nxt[n] = head[cell]
+    head[cell] = n
+
+
+@numba.njit(cache=True)
 def _add_grain(n, positions, counts, bags, size, slot, buf, count_r2, grid):
     """Enter grain n into the counts, buckets and cell list; returns its count."""
-    head, nxt = grid[0], grid[1]
     found = _scan(positions, positions[n], count_r2, n, False, buf, grid)
     for j in np.sort(buf[:found]):
         counts[j] += 1
@@ -247,20 +270,18 @@ def _add_grain(n, positions, counts, bags, size, slot, buf, count_r2, grid):
             _bag_remove(bags, size, slot, j, counts[j] - 1)
             _bag_add(bags, size, slot, j, counts[j])
     counts[n] = found + 1
-    cell = _cell_id(positions[n], grid)
-    nxt[n] = head[cell]
-    head[cell] = n
+    _insert(n, positions, grid)
     _bag_add(bags, size, slot, n, counts[n])
     return counts[n]
 
 
 @numba.njit(cache=True)
-def _grow(positions, radius, bond, max_failed, rng, size, ncell, wrap, period, z_lo, z_hi):
+def _grow(positions, radius, bond, max_failed, rng, size, ncell, wrap, period, region):
     """Grow ``len(positions)`` grains from ``positions[0]``; returns how many were placed.
 
     radius, bond (= 2R − δ_eq) [m]; cell grid: cell ``size`` [m], ``ncell`` cells per direction,
     ``wrap`` (cell index periodic), ``period`` [m] (minimum image where > 0); the new grain's
-    centre must lie in [z_lo, z_hi] [m].
+    centre must lie in ``region`` (see :func:`_inside`).
     """
     n_target = positions.shape[0]
     # centres are ≥ bond apart, so at most ((5R + bond/2) / (bond/2))³ lie within 5R
@@ -283,7 +304,7 @@ def _grow(positions, radius, bond, max_failed, rng, size, ncell, wrap, period, z
         if lowest == n_buckets:
             break
         i = bags[lowest][int(rng.random() * bag_size[lowest])]
-        if _try_attach(i, n, positions, rng, bond, max_failed, z_lo, z_hi, buf, grid):
+        if _try_attach(i, n, positions, rng, bond, max_failed, region, buf, grid):
             lowest = min(lowest, _add_grain(n, positions, counts, bags, bag_size, slot, buf, count_r2, grid))
             n += 1
         else:
@@ -328,12 +349,44 @@ def _hash_cells(n: int) -> int:
     return max(8, math.ceil((2.0 * n) ** (1.0 / 3.0)))
 
 
-def _run_growth(positions, radius, bond, max_failed, rng, grid, z_range) -> int:
-    """Call the kernel with ``grid = (cell size, cells, wrap, period)`` arrays; returns N placed."""
+def _run_growth(positions, radius, bond, max_failed, rng, grid, z_range=(-math.inf, math.inf),
+                ball=None) -> int:
+    """Call the kernel with ``grid = (cell size, cells, wrap, period)`` arrays; returns N placed.
+
+    New centres must lie in ``z_range`` = (z_lo, z_hi) [m] and, if ``ball`` = (centre [m],
+    r_max [m]) is given, within r_max of the centre.
+    """
     size, ncell, wrap, period = grid
+    centre, r_max = ((0.0, 0.0, 0.0), math.inf) if ball is None else ball
+    region = np.array([*z_range, *centre, r_max * r_max], np.float64)
     return _grow(positions, radius, bond, max_failed, rng,
                  np.asarray(size, np.float64), np.asarray(ncell, np.int64),
-                 np.asarray(wrap, np.bool_), np.asarray(period, np.float64), *z_range)
+                 np.asarray(wrap, np.bool_), np.asarray(period, np.float64), region)
+
+
+def _check_filling(filling) -> float:
+    filling = _check_positive("filling", filling)
+    if filling >= MAX_FILLING:
+        raise ValueError(f"filling must lie in (0, {MAX_FILLING}), got {filling!r}")
+    return filling
+
+
+def _check_reached(builder, n, n_target, filling, max_failed, volume, radius) -> None:
+    """Raise :class:`BuildError` when growth stopped at n < n_target grains in ``volume`` [m³]."""
+    if n < n_target:
+        reached = n * _grain_volume(radius) / volume
+        raise BuildError(f"{builder}: target filling factor {filling} is unreachable: every grain was "
+                         f"retired ({max_failed} failed directions each) after {n} of {n_target} grains; "
+                         f"the highest filling factor reached is {reached:.4f}", n, reached)
+
+
+def _open_state(positions, radius, material):
+    """State of an open body: ``positions`` [m] shifted into a box that exceeds the grains' extent
+    by the gap 10R in every direction (so periodic images never touch); returns (state, gap [m])."""
+    gap = _FRACTAL_GAP * radius
+    low = positions.min(axis=0) - radius - 0.5 * gap
+    extent = positions.max(axis=0) + radius + 0.5 * gap - low
+    return State(positions - low, radius, Box(*extent), densities=material.density), gap
 
 
 # --- public builders ----------------------------------------------------------------
@@ -368,9 +421,7 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
         if value < 4.0 * r:
             raise ValueError(f"{name} must be at least two grain diameters (4R = {4 * r:.4g} m) so that the "
                              f"minimum image sees every overlap, got {value:.4g} m")
-    filling = _check_positive("filling", filling)
-    if filling >= MAX_FILLING:
-        raise ValueError(f"filling must lie in (0, {MAX_FILLING}), got {filling!r}")
+    filling = _check_filling(filling)
     seed = _check_seed(seed)
     max_failed = _check_count("max_failed_directions", max_failed_directions)
     volume = lx * ly * lz
@@ -385,11 +436,7 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     ncell = [max(1, int(edge // (2.0 * r))) for edge in (lx, ly, lz)]
     grid = ([lx / ncell[0], ly / ncell[1], lz / ncell[2]], ncell, [True, True, False], [lx, ly, 0.0])
     n = _run_growth(positions, r, bond, max_failed, rng, grid, (r, lz - r))
-    if n < n_target:
-        reached = n * _grain_volume(r) / volume
-        raise BuildError(f"porous_cuboid: target filling factor {filling} is unreachable: every grain was "
-                         f"retired ({max_failed} failed directions each) after {n} of {n_target} grains; "
-                         f"the highest filling factor reached is {reached:.4f}", n, reached)
+    _check_reached("porous_cuboid", n, n_target, filling, max_failed, volume, r)
     parameters = dict(builder="porous_cuboid", length=lz, width=lx, depth=ly, radius=r, bond_length=bond,
                       n_target=n_target, max_failed_directions=max_failed, material=material.to_dict())
     state = State(positions, r, Box(lx, ly, lz), densities=material.density)
@@ -412,16 +459,13 @@ def fractal_aggregate(n, seed, *, material: Material = Material.silica(), radius
     rng = np.random.default_rng(seed)
     positions = np.zeros((n, 3))
     grid = ([2.0 * r] * 3, [_hash_cells(n)] * 3, [True] * 3, [0.0] * 3)
-    placed = _run_growth(positions, r, bond, max_failed, rng, grid, (-np.inf, np.inf))
+    placed = _run_growth(positions, r, bond, max_failed, rng, grid)
     if placed < n:
         raise BuildError(f"fractal_aggregate: every grain was retired after {placed} of {n} grains",
                          placed, math.nan)
-    gap = _FRACTAL_GAP * r
-    low = positions.min(axis=0) - r - 0.5 * gap
-    extent = positions.max(axis=0) + r + 0.5 * gap - low
+    state, gap = _open_state(positions, r, material)
     parameters = dict(builder="fractal_aggregate", n=n, radius=r, bond_length=bond, gap=gap,
                       max_failed_directions=max_failed, material=material.to_dict())
-    state = State(positions - low, r, Box(*extent), densities=material.density)
     return Body(state=state, seed=seed, parameters=parameters, filling_target=None)
 
 
