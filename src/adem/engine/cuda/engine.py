@@ -1,0 +1,431 @@
+"""The CUDA engine: the kernels of ``kernels`` on one GPU, for one body or an ensemble.
+
+The grains stay on the device between observer calls, in the user's order (no spatial
+re-ordering: not measured yet whether it pays); only observables, the state handed back
+by ``pull``, snapshots' bookkeeping and checkpoints cross to the host.  A run is launched
+in batches of BATCH steps (two kernels a step: forces, then the end of that step and the
+start of the next); the host reads one small status array per batch, so a neighbour
+rebuild or an instability stops the batch's remaining kernels on the device (their gate).
+
+An ensemble is several independent bodies, each with its own periodic box, wall, law
+parameters and accumulators, concatenated so that every kernel runs once for all of them.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import cuda
+
+from ...model import contact
+from ...state import State
+from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, Engine
+from . import kernels as k
+
+BATCH = 64          # steps launched before the host reads the status flags
+_KINDS = ("start", "forces", "finish")
+
+
+def _mirror(memory: np.ndarray) -> np.ndarray:
+    """A pair's memory (rows of contact.N_MEMORY) seen from its other grain: the sliding
+    force and rolling torque change sign; the normal damping, twist and flag do not."""
+    out = np.array(memory, dtype=np.float32, copy=True)
+    out[..., 1:7] *= -1.0
+    return out
+
+
+def cell_grid(lx: float, ly: float, z_lo: float, z_hi: float, n: int, cell: float) -> tuple:
+    """Cells of at least ``cell`` [m] over a periodic lx × ly and the open z range of n
+    grains: (nx, ny, nz, z0, cz), nz bounded by 2n/(nx ny) + 1 for a flying-apart body
+    (as engine/cpu/neighbors._grid)."""
+    nx = max(1, int(lx / cell))
+    ny = max(1, int(ly / cell))
+    zr = z_hi - z_lo
+    nz = max(1, int(zr / cell))
+    nz = min(nz, max(1, 2 * n // (nx * ny) + 1))
+    return nx, ny, nz, z_lo, max(cell, zr / nz * (1.0 + 1e-12))
+
+
+class _Body:
+    """One body's place in the device arrays and its host-side constants."""
+
+    def __init__(self, state: State, params: np.ndarray, start: int):
+        self.box = state.box
+        self.params = np.asarray(params, dtype=np.float64)
+        self.start = start
+        self.stop = start + len(state)
+        self.r_max = float(state.radii.max())
+
+
+class CudaEngine(Engine):
+    """numba-cuda kernels on one GPU (kernels.py has how a step runs)."""
+
+    name = "cuda"
+
+    def __init__(self, state: State, forces, torques, external_force, params, *, dt: float, skin: float,
+                 max_overlap: float, rebuild_every_step: bool = False, checkpoint: dict | None = None):
+        self._setup([(state, forces, torques, external_force, params, checkpoint)], dt=dt, skin=skin,
+                    max_overlap=max_overlap, rebuild_every_step=rebuild_every_step)
+
+    @classmethod
+    def ensemble(cls, members, *, dt: float, skin: float, max_overlap: float,
+                 rebuild_every_step: bool = False) -> "CudaEngine":
+        """One engine for several bodies: ``members`` are tuples (state, forces, torques,
+        external_force, params, checkpoint or None); all share dt, skin and the overlap limit."""
+        self = cls.__new__(cls)
+        self._setup(list(members), dt=dt, skin=skin, max_overlap=max_overlap, rebuild_every_step=rebuild_every_step)
+        return self
+
+    def _setup(self, members, *, dt, skin, max_overlap, rebuild_every_step) -> None:
+        self.dt = float(dt)
+        self.skin = float(skin)
+        self.max_overlap = float(max_overlap)
+        self.limit2 = -1.0 if rebuild_every_step else (0.5 * self.skin) ** 2
+        self.bodies = []
+        start = 0
+        for state, _, _, _, params, _ in members:
+            for name, length in (("lx", state.box.lx), ("ly", state.box.ly)):
+                if length <= 2.0 * (2.0 * float(state.radii.max()) + skin):
+                    raise ValueError(f"box.{name} = {length:.6g} m is too small for periodic neighbours: it must "
+                                     f"exceed 2 (2 R_max + skin) = {2 * (2 * float(state.radii.max()) + skin):.6g} m")
+            self.bodies.append(_Body(state, params, start))
+            start += len(state)
+        self.n = start
+        self.offsets = np.array([b.start for b in self.bodies] + [self.n], dtype=np.int64)
+        self._d_offsets = cuda.to_device(self.offsets)
+        self._d_box = cuda.to_device(np.array([[b.box.lx, b.box.ly] for b in self.bodies]))
+        self._d_params = cuda.to_device(np.array([b.params for b in self.bodies]))
+        self._gate = cuda.to_device(np.zeros(2 * BATCH + 2, np.int32))
+        self._flags = cuda.to_device(np.zeros(2 * BATCH + 2, np.int32))
+        self._zero_flags = np.zeros(2 * BATCH + 2, np.int32)
+        self.slots = 16  # neighbour slots per grain (grown when a grain has more)
+        self.rebuilds = 0
+        self._version = 0
+        self._reduced = None
+        self._upload([m[:4] for m in members])
+        if all(m[5] is None for m in members):
+            self._rebuild(close=False)
+            self._start_loads()
+        elif all(m[5] is not None for m in members):
+            self._restore_checkpoints([m[5] for m in members])
+        else:
+            raise ValueError("an ensemble's members either all continue checkpoints or all start afresh")
+
+    # ------------------------------------------------------------------ host <-> device
+    def _upload(self, members) -> None:
+        """The members' states, forces, torques and external forces onto the device."""
+        cat = lambda arrays: np.ascontiguousarray(np.concatenate(arrays))  # noqa: E731
+        states = [m[0] for m in members]
+        self._seen = {name: cat([getattr(s, name) for s in states]) for name in
+                      ("positions", "velocities", "angular_velocities", "images", "radii", "densities", "immobile")}
+        self._seen["external_force"] = cat([np.asarray(m[3], dtype=np.float64) for m in members])
+        seen = self._seen
+        immobile = seen["immobile"]
+        masses = np.concatenate([s.masses for s in states])
+        inertia = np.concatenate([s.moments_of_inertia for s in states])
+        v = np.where(immobile[:, None], 0.0, seen["velocities"])
+        w = np.where(immobile[:, None], 0.0, seen["angular_velocities"])
+        dev = lambda a: cuda.to_device(np.ascontiguousarray(a))  # noqa: E731
+        self._x, self._v, self._w = dev(seen["positions"].T), dev(v.T), dev(w.T)
+        self._f = dev(cat([m[1] for m in members]).T)
+        self._t = dev(cat([m[2] for m in members]).T)
+        self._f_ext = dev(seen["external_force"].T)
+        self._images = dev(seen["images"].T)
+        self._radius = dev(seen["radii"])
+        self._immobile = dev(immobile.astype(np.uint8))
+        self._body = dev(np.repeat(np.arange(len(self.bodies), dtype=np.int32), np.diff(self.offsets)))
+        self.inv_m = np.where(immobile, 0.0, 1.0 / masses)
+        self.inv_i = np.where(immobile, 0.0, 1.0 / inertia)
+        self._inv_m, self._inv_i = dev(self.inv_m), dev(self.inv_i)
+        self._masses, self._inertia = dev(masses), dev(inertia)
+        self._part = cuda.to_device(np.zeros((k.N_PART, self.n)))
+        self._changed()
+
+    def _changed(self) -> None:
+        self._version += 1
+
+    def _member(self, b: int):
+        return self.bodies[b].start, self.bodies[b].stop
+
+    def pull(self, state: State, forces, torques, body: int = 0) -> None:
+        a, z = self._member(body)
+        x, v, w = self._x.copy_to_host(), self._v.copy_to_host(), self._w.copy_to_host()
+        images, f, t = self._images.copy_to_host(), self._f.copy_to_host(), self._t.copy_to_host()
+        for user, mine, name in ((state.positions, x, "positions"), (state.velocities, v, "velocities"),
+                                 (state.angular_velocities, w, "angular_velocities"), (state.images, images, "images"),
+                                 (forces, f, None), (torques, t, None)):
+            user[:] = mine[:, a:z].T
+            if name is not None:
+                self._seen[name][a:z] = mine[:, a:z].T
+
+    def take_up(self, state: State, forces, torques, external_force, body: int = 0) -> bool:
+        a, z = self._member(body)
+        seen = self._seen
+        same = all(np.array_equal(getattr(state, name), seen[name][a:z]) for name in
+                   ("positions", "velocities", "angular_velocities", "images", "radii", "densities", "immobile"))
+        if same and np.array_equal(np.asarray(external_force, dtype=np.float64), seen["external_force"][a:z]):
+            return False
+        if len(self.bodies) > 1:
+            raise ValueError("an ensemble member's state was changed between runs; change it before the "
+                             "ensemble is made")
+        self._upload([(state, forces, torques, external_force)])
+        self._rebuild(close=False)
+        self._start_loads()
+        return True
+
+    # ------------------------------------------------------------------ the neighbour list
+    def _rebuild(self, close: bool = True) -> None:
+        n = self.n
+        shape = k.launch_shape(n)
+        if close:
+            k.close_pairs[shape](n, self.dt, self._x, self._v, self._w, self._radius, self._body,
+                                             self._d_box, self._d_params, self._nbr, self._nsx, self._nsy,
+                                             self._ncount, self._memory, self._part)
+        k.wrap[shape](n, self._x, self._images, self._body, self._d_box)
+        nb = len(self.bodies)
+        z_lo = cuda.to_device(np.full(nb, np.inf))
+        z_hi = cuda.to_device(np.full(nb, -np.inf))
+        k.z_range[shape](n, self._x, self._body, z_lo, z_hi)
+        lo, hi = z_lo.copy_to_host(), z_hi.copy_to_host()
+        grid = np.zeros((nb, 4), np.int64)
+        fgrid = np.zeros((nb, 4))
+        first = 0
+        for b, body in enumerate(self.bodies):
+            nx, ny, nz, z0, cz = cell_grid(body.box.lx, body.box.ly, lo[b], hi[b], body.stop - body.start,
+                                           2.0 * body.r_max + self.skin)
+            grid[b] = (nx, ny, nz, first)
+            fgrid[b] = (z0, cz, body.box.lx, body.box.ly)
+            first += nx * ny * nz
+        d_grid, d_fgrid = cuda.to_device(grid), cuda.to_device(fgrid)
+        cell = cuda.device_array(n, np.int64)
+        counts = cuda.to_device(np.zeros(first, np.int64))
+        k.bin_count[shape](n, self._x, self._body, d_grid, d_fgrid, cell, counts)
+        start = np.zeros(first + 1, np.int64)
+        np.cumsum(counts.copy_to_host(), out=start[1:])
+        d_start = cuda.to_device(start)
+        items = cuda.device_array(n, np.int64)
+        k.bin_fill[shape](n, cell, d_start, cuda.to_device(np.zeros(first, np.int64)), items)
+        k.bin_sort[k.launch_shape(first)](first, d_start, items)
+        while True:
+            self._nbr = cuda.device_array((self.slots, n), np.int32)
+            self._nsx = cuda.device_array((self.slots, n), np.int8)
+            self._nsy = cuda.device_array((self.slots, n), np.int8)
+            self._ncount = cuda.device_array(n, np.int32)
+            overflow = cuda.to_device(np.zeros(1, np.int64))
+            k.neighbours[shape](n, self._x, self._radius, self._immobile, self._body, self._d_box, d_grid,
+                                            d_fgrid, d_start, items, self.skin, self._nbr, self._nsx, self._nsy,
+                                            self._ncount, overflow)
+            most = int(overflow.copy_to_host()[0])
+            if most == 0:
+                break
+            self.slots = 8 * ((most * 5 // 4 + 7) // 8)
+        self._memory = cuda.to_device(np.zeros((contact.N_MEMORY, self.slots, n), np.float32))
+        self._x_ref = cuda.device_array_like(self._x)
+        self._x_ref.copy_to_device(self._x)
+        self.rebuilds += 1
+
+    def rebuild(self) -> None:
+        self._rebuild()
+        self._changed()
+
+    def _half_list(self) -> tuple:
+        """The listed pairs once, i < j (device order = the user's), sorted by i, with j's
+        shifts in box lengths, and the slot (k, i) of each."""
+        nbr, count = self._nbr.copy_to_host(), self._ncount.copy_to_host()
+        slot = np.arange(nbr.shape[0])[:, None]
+        valid = slot < count[None, :]
+        ks, iis = np.nonzero(valid & (nbr > np.arange(self.n)[None, :]))
+        order = np.lexsort((ks, iis))
+        ks, iis = ks[order], iis[order]
+        sx, sy = self._nsx.copy_to_host(), self._nsy.copy_to_host()
+        return iis.astype(np.int32), nbr[ks, iis], sx[ks, iis], sy[ks, iis], ks
+
+    def _start_loads(self) -> None:
+        """Friction norms and the first stability loads (as the CPU engine: contact.py)."""
+        body = np.repeat(np.arange(len(self.bodies)), np.diff(self.offsets))
+        params = np.array([b.params for b in self.bodies])[body]
+        radii = self._seen["radii"]
+        self.norm = math.sqrt(self.dt) * contact.grain_damping_norm(self.inv_m, self.inv_i, radii,
+                                                                   params[:, 5], params[:, 6], params[:, 7])
+        pi, pj, sx, sy, _ = self._half_list()
+        touching = self._overlaps(pi, pj, sx, sy) > 0.0
+        load = contact.stability_loads(self.norm, pi[touching], pj[touching])
+        self._norm = cuda.to_device(self.norm)
+        self._load = cuda.to_device(load)
+        self._load_new = cuda.to_device(load)
+
+    def _overlaps(self, pi, pj, sx, sy) -> np.ndarray:
+        """δ = R_i + R_j − |x_j + s L − x_i| of the pairs (pi, pj) with j's shifts s [m] (NumPy)."""
+        x = self._x.copy_to_host().T
+        box = np.array([[b.box.lx, b.box.ly] for b in self.bodies])[np.searchsorted(self.offsets, pi, "right") - 1]
+        d = x[pj] - x[pi]
+        d[:, 0] += sx * box[:, 0]
+        d[:, 1] += sy * box[:, 1]
+        radii = self._seen["radii"]
+        return radii[pi] + radii[pj] - np.linalg.norm(d, axis=1)
+
+    def pair_overlaps(self, body: int = 0) -> tuple:
+        pi, pj, sx, sy, _ = self._half_list()
+        overlap = self._overlaps(pi, pj, sx, sy)
+        a, z = self._member(body)
+        keep = (pi >= a) & (pi < z)
+        return pi[keep] - a, pj[keep] - a, overlap[keep]
+
+    def stability_loads(self, body: int = 0) -> np.ndarray:
+        a, z = self._member(body)
+        return self._load.copy_to_host()[a:z]
+
+    # ------------------------------------------------------------------ stepping
+    def _launch(self, kinds) -> tuple[int, int]:
+        """Launch the kernels ``kinds`` (start / forces / finish / final / evaluate) gated
+        in one batch; returns (the first raising kernel's place or 0, its status)."""
+        n = self.n
+        shape = k.launch_shape(n)
+        self._flags.copy_to_device(self._zero_flags)
+        self._gate.copy_to_device(self._zero_flags)
+        for q, kind in enumerate(kinds, start=1):
+            if kind == "forces" or kind == "evaluate_forces":
+                k.forces[shape](q, self._gate, self._flags, n, self.dt if kind == "forces" else 0.0,
+                                            self._x, self._v, self._w, self._f, self._t, self._f_ext, self._radius,
+                                            self._immobile, self._body, self._d_box, self._d_params, self._nbr,
+                                            self._nsx, self._nsy, self._ncount, self._memory, self._norm, self._load,
+                                            self._load_new, self._part, self.max_overlap)
+            else:
+                second = kind in ("finish", "final")
+                first = kind in ("start", "finish")
+                k.integrate[shape](q, self._gate, self._flags, n, self.dt, second, first, self._x, self._v,
+                                               self._w, self._f, self._t, self._inv_m, self._inv_i, self._load,
+                                               self._load_new, self._x_ref, self.limit2)
+        flags = self._flags.copy_to_host()[1:len(kinds) + 1]
+        raised = np.flatnonzero(flags)
+        self._changed()
+        if raised.size == 0:
+            return 0, OK
+        return int(raised[0]) + 1, int(flags[raised[0]])
+
+    def evaluate(self) -> int:
+        self._launch(("evaluate_forces", "evaluate"))
+        f, t = self._f.copy_to_host(), self._t.copy_to_host()
+        return int(np.sum(~(np.isfinite(f).all(axis=0) & np.isfinite(t).all(axis=0))))
+
+    def advance(self, nsteps: int) -> tuple[int, int]:
+        done = 0
+        resume = False
+        while nsteps > 0:
+            m = min(nsteps, BATCH)
+            kinds = [] if resume else ["start"]
+            for s in range(m):
+                kinds += ["forces", "final" if s == m - 1 and m == nsteps else "finish"]
+            where, status = self._launch(kinds)
+            ended = kinds if where == 0 else kinds[:where - 1]
+            completed = sum(kind in ("finish", "final") for kind in ended)
+            if status == NEEDS_REBUILD:
+                completed += kinds[where - 1] == "finish"   # that step ended, the next one is drifted
+                self._rebuild()
+                resume = True
+            elif status != OK:
+                return done + completed, status
+            else:
+                resume = kinds[-1] == "finish"
+            done += completed
+            nsteps -= completed
+        return done, OK
+
+    # ------------------------------------------------------------------ observables
+    def _reduce(self) -> np.ndarray:
+        """Per body the sums (largest overlap: maximum) of the per-grain accumulators,
+        kinetic energies included: (bodies, N_PART), cached until the state changes."""
+        if self._reduced is None or self._reduced[0] != self._version:
+            k.kinetic[k.launch_shape(self.n)](self.n, self._v, self._w, self._masses, self._inertia, self._part)
+            out = cuda.device_array((len(self.bodies), k.N_PART))
+            k.reduce[(len(self.bodies), k.N_PART), k.REDUCE_THREADS](self._d_offsets, self._part, out)
+            self._reduced = (self._version, out.copy_to_host())
+        return self._reduced[1]
+
+    def kinetic_energies(self, body: int = 0) -> tuple[float, float]:
+        r = self._reduce()[body]
+        return float(r[11]), float(r[12])
+
+    def accumulators(self, body: int = 0) -> np.ndarray:
+        acc = np.zeros(N_ACC)
+        acc[:OVERLAP_EXCESS] = self._reduce()[body, :OVERLAP_EXCESS]
+        return acc
+
+    # ------------------------------------------------------------------ snapshots and checkpoints
+    _DEVICE_STATE = ("_x", "_v", "_w", "_f", "_t", "_images", "_load", "_load_new", "_x_ref", "_part", "_nbr",
+                     "_nsx", "_nsy", "_ncount", "_memory")
+
+    def snapshot(self) -> dict:
+        snap = {"rebuilds": self.rebuilds, "slots": self.slots}
+        for name in self._DEVICE_STATE:
+            a = getattr(self, name)
+            copy = cuda.device_array_like(a)
+            copy.copy_to_device(a)
+            snap[name] = copy
+        return snap
+
+    def restore(self, snap: dict) -> None:
+        for name in self._DEVICE_STATE:
+            setattr(self, name, snap[name])
+        self.rebuilds, self.slots = snap["rebuilds"], snap["slots"]
+        self._changed()
+
+    def checkpoint(self, body: int = 0) -> tuple[dict, dict]:
+        a, z = self._member(body)
+        pi, pj, sx, sy, ks = self._half_list()
+        keep = (pi >= a) & (pi < z)
+        memory = self._memory.copy_to_host()[:, ks[keep], pi[keep]].T
+        lx, ly = self.bodies[body].box.lx, self.bodies[body].box.ly
+        arrays = {"acc": self.accumulators(body), "x_ref": self._x_ref.copy_to_host()[:, a:z].T.copy(),
+                  "order": np.arange(z - a), "pair_memory": memory.astype(np.float32),
+                  "stability_load": self.stability_loads(body), "pair_i": pi[keep] - a, "pair_j": pj[keep] - a,
+                  "shift_x": sx[keep] * lx, "shift_y": sy[keep] * ly}
+        return arrays, {"rebuilds": self.rebuilds}
+
+    def _restore_checkpoints(self, checkpoints) -> None:
+        """Continue saved runs (of either backend) on their saved pair lists: each half
+        list becomes the full table, each pair's memory mirrored for its second grain."""
+        rows, cols, shx, shy, mem = [], [], [], [], []
+        x_ref = np.empty((self.n, 3))
+        load = np.empty(self.n)
+        part = np.zeros((k.N_PART, self.n))
+        for body, ck in zip(self.bodies, checkpoints):
+            order = np.asarray(ck["order"], dtype=np.int64) + body.start
+            i, j = order[ck["pair_i"]], order[ck["pair_j"]]
+            sx = np.rint(ck["shift_x"] / body.box.lx).astype(np.int8)
+            sy = np.rint(ck["shift_y"] / body.box.ly).astype(np.int8)
+            table = np.asarray(ck["pair_memory"], dtype=np.float32)
+            rows += [i, j]
+            cols += [j, i]
+            shx += [sx, -sx]
+            shy += [sy, -sy]
+            mem += [table, _mirror(table)]
+            x_ref[order] = ck["x_ref"]
+            load[order] = ck["stability_load"]
+            acc = np.asarray(ck["acc"])
+            part[:OVERLAP_EXCESS, body.start] = acc[:OVERLAP_EXCESS]  # the saved totals, carried by one grain
+            self.rebuilds = max(self.rebuilds, int(ck.get("rebuilds", 0)))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        by_row = np.argsort(rows, kind="stable")
+        counts = np.bincount(rows, minlength=self.n)
+        self.slots = max(self.slots, 8 * ((int(counts.max(initial=0)) * 5 // 4 + 7) // 8))
+        slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+        nbr = np.zeros((self.slots, self.n), np.int32)
+        nsx = np.zeros((self.slots, self.n), np.int8)
+        nsy = np.zeros((self.slots, self.n), np.int8)
+        memory = np.zeros((contact.N_MEMORY, self.slots, self.n), np.float32)
+        r = rows[by_row]
+        nbr[slot, r] = cols[by_row]
+        nsx[slot, r] = np.concatenate(shx)[by_row]
+        nsy[slot, r] = np.concatenate(shy)[by_row]
+        memory[:, slot, r] = np.concatenate(mem)[by_row].T
+        dev = cuda.to_device
+        self._nbr, self._nsx, self._nsy = dev(nbr), dev(nsx), dev(nsy)
+        self._ncount, self._memory = dev(counts.astype(np.int32)), dev(memory)
+        self._x_ref = dev(np.ascontiguousarray(x_ref.T))
+        self._part = dev(part)
+        body = np.repeat(np.arange(len(self.bodies)), np.diff(self.offsets))
+        params = np.array([b.params for b in self.bodies])[body]
+        self.norm = math.sqrt(self.dt) * contact.grain_damping_norm(self.inv_m, self.inv_i, self._seen["radii"],
+                                                                   params[:, 5], params[:, 6], params[:, 7])
+        self._norm, self._load, self._load_new = dev(self.norm), dev(load), dev(load)

@@ -1,0 +1,401 @@
+"""CUDA kernels (numba-cuda) of one velocity-Verlet step for many bodies at once.
+
+One thread per grain over a full neighbour list: grain i's thread evaluates each of its
+pairs from its own side, with the very functions of adem.model.contact compiled as device
+functions (``law`` below; no second copy of the law), sums the forces in its own
+registers and writes only its own rows, so the result needs no atomics and is bitwise
+reproducible on a given GPU.  The pair's other grain evaluates the same pair from its side;
+with the separation taken from the lower index (``_separation``) the two evaluations are
+exact mirrors (IEEE rounding is symmetric in sign), so Newton's third law holds bitwise.
+Quantities of a pair (energies, dissipated power, contact count) are counted on the
+side of its lower index.
+
+Arrays are structure-of-arrays: x[k, i] (k = 0, 1, 2), neighbour tables nbr[slot, i].
+Grains of all bodies are concatenated; ``body[i]`` names grain i's body, whose periodic
+lengths are box[b] and whose law parameters are params[b].
+
+Every kernel of a batch of steps is gated: kernel q runs only if no kernel before it
+raised a status (flags[q'] ≠ 0, q' < q), so the host can launch many steps and read one
+small array back at the end (engine.py).  The raising kernel's own grains all finish it.
+
+Per-grain accumulators ``part`` (rows as the accumulator layout of engine/base.py):
+0–3 dissipated energy by channel so far [J], 4 elastic, 5 adhesive energy [J], 6–8 the
+contact force on the grain if it is a wall grain [N], 9 contacts, 10 largest overlap [m]
+(of the last evaluation); rows 11, 12 the kinetic energies when asked for (reduce).
+"""
+from __future__ import annotations
+
+import math
+import types
+
+from numba import config, cuda
+
+from ...model import contact
+from ..base import NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
+
+# Numba's CUDA simulator runs every thread of a block as a Python thread: small blocks there
+SIMULATOR = bool(config.ENABLE_CUDASIM)
+THREADS = 128           # threads per block of the per-grain kernels (at most; launch_shape)
+REDUCE_THREADS = 16 if SIMULATOR else 256    # threads per block of reduce (a power of two)
+N_PART = 13             # rows of ``part``
+
+_HELPERS = ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
+            "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion",
+            "damping_scale", "pair_interaction", "closing_power")
+
+
+def _device_law() -> dict:
+    """The functions of adem.model.contact compiled as CUDA device functions, calling each
+    other.  The CPU kernels replace contact's module attributes by their CPU-compiled
+    versions, so each function is rebuilt here from its own code object with globals in
+    which the helpers it calls are the device versions: the same code, compiled twice."""
+    scope = dict(vars(contact))
+    for name in _HELPERS:
+        fn = getattr(contact, name)
+        fn = getattr(fn, "py_func", fn)
+        scope[name] = cuda.jit(device=True)(types.FunctionType(fn.__code__, scope, name, fn.__defaults__))
+    return {name: scope[name] for name in _HELPERS}
+
+
+law = _device_law()
+_pair = law["pair_interaction"]
+_closing = law["closing_power"]
+
+
+def launch_shape(n: int) -> tuple[int, int]:
+    """(blocks, threads per block) of a kernel with one thread per item of n."""
+    threads = max(1, min(THREADS, n)) if SIMULATOR else THREADS
+    return max(1, (n + threads - 1) // threads), threads
+
+
+@cuda.jit(device=True)
+def _gate(q, gate, flags, i, n):
+    """Whether kernel q of a batch may run for grain i (< n): no earlier kernel raised."""
+    g = gate[q - 1] | flags[q - 1]
+    if i == 0:
+        gate[q] = g
+    return g == 0 and i < n
+
+
+@cuda.jit(device=True)
+def _separation(x, i, j, sx, sy, lx, ly):
+    """x_j − x_i with j's periodic shift (sx, sy) [box lengths], computed from the lower
+    index as the CPU engine does ((x_j + s L) − x_i), negated for the higher one."""
+    if i < j:
+        return (x[0, j] + sx * lx - x[0, i], x[1, j] + sy * ly - x[1, i], x[2, j] - x[2, i])
+    return (-(x[0, i] - sx * lx - x[0, j]), -(x[1, i] - sy * ly - x[1, j]), -(x[2, i] - x[2, j]))
+
+
+@cuda.jit
+def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, body, box, params, nbr, nsx, nsy,
+           ncount, memory, norm, load, load_new, part, overlap_limit):
+    """Forces and torques on every grain from its neighbour list into f, t (from f_ext);
+    the pairs' memory updated in place (each slot is its grain's own); the next stability
+    loads into load_new; the per-grain accumulators; UNSTABLE_OVERLAP raised if an overlap
+    exceeds overlap_limit · min(R_i, R_j).  dt_diss = 0: nothing dissipated (not a step)."""
+    i = cuda.grid(1)
+    if not _gate(q, gate, flags, i, n):
+        return
+    b = body[i]
+    lx = box[b, 0]
+    ly = box[b, 1]
+    p = params[b]
+    ri = radius[i]
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    e_el = 0.0
+    e_ad = 0.0
+    p_n = 0.0
+    p_s = 0.0
+    p_r = 0.0
+    p_w = 0.0
+    contacts = 0.0
+    ov_max = 0.0
+    weights = 0.0
+    excess = False
+    for k in range(ncount[i]):
+        j = nbr[k, i]
+        dx, dy, dz = _separation(x, i, j, nsx[k, i], nsy[k, i], lx, ly)
+        r = _pair(dx, dy, dz, ri, radius[j], v[0, i], v[1, i], v[2, i], v[0, j], v[1, j], v[2, j],
+                  w[0, i], w[1, i], w[2, i], w[0, j], w[1, j], w[2, j], p,
+                  (memory[0, k, i], memory[1, k, i], memory[2, k, i], memory[3, k, i], memory[4, k, i],
+                   memory[5, k, i], memory[6, k, i], memory[7, k, i], memory[8, k, i]), load[i], load[j])
+        for m in range(9):
+            memory[m, k, i] = r[16 + m]
+        lower = i < j
+        if lower:
+            p_n += r[11]
+            p_s += r[12]
+            p_r += r[13]
+            p_w += r[14]
+        delta = r[15]
+        if delta != 0.0:
+            fx += r[0]
+            fy += r[1]
+            fz += r[2]
+            tx += r[3]
+            ty += r[4]
+            tz += r[5]
+            weights += norm[i] + norm[j]
+            if lower:
+                e_el += r[9]
+                e_ad += r[10]
+                contacts += 1.0
+            ov_max = max(ov_max, delta)
+            if delta - overlap_limit * min(ri, radius[j]) > 0.0:
+                excess = True
+    f[0, i] = f_ext[0, i] + fx
+    f[1, i] = f_ext[1, i] + fy
+    f[2, i] = f_ext[2, i] + fz
+    t[0, i] = tx
+    t[1, i] = ty
+    t[2, i] = tz
+    load_new[i] = norm[i] * weights
+    part[0, i] += p_n * dt_diss
+    part[1, i] += p_s * dt_diss
+    part[2, i] += p_r * dt_diss
+    part[3, i] += p_w * dt_diss
+    part[4, i] = e_el
+    part[5, i] = e_ad
+    wall = immobile[i] != 0
+    part[6, i] = fx if wall else 0.0
+    part[7, i] = fy if wall else 0.0
+    part[8, i] = fz if wall else 0.0
+    part[9, i] = contacts
+    part[10, i] = ov_max
+    if excess:
+        cuda.atomic.max(flags, q, UNSTABLE_OVERLAP)
+
+
+@cuda.jit
+def integrate(q, gate, flags, n, dt, second_half, first_half, x, v, w, f, t, inv_m, inv_i, load, load_new, x_ref,
+              limit2):
+    """The end of a step and the start of the next, per grain: the loads of the last
+    evaluation taken over, its force checked (UNSTABLE_NONFINITE), with ``second_half`` the
+    second half kick, with ``first_half`` the next first half kick and drift
+    (NEEDS_REBUILD raised if the grain is now more than √limit2 from x_ref; limit2 < 0
+    raises it always)."""
+    i = cuda.grid(1)
+    if not _gate(q, gate, flags, i, n):
+        return
+    load[i] = load_new[i]
+    zero = 0.0  # x − x is 0 exactly for finite x, NaN for ±inf and NaN
+    for k in range(3):
+        zero += (f[k, i] - f[k, i]) + (t[k, i] - t[k, i])
+    if zero != 0.0:
+        cuda.atomic.max(flags, q, UNSTABLE_NONFINITE)
+    hdt = 0.5 * dt
+    im = inv_m[i] * hdt
+    ii = inv_i[i] * hdt
+    if second_half:
+        for k in range(3):
+            v[k, i] += f[k, i] * im
+            w[k, i] += t[k, i] * ii
+    if first_half:
+        d2 = 0.0
+        for k in range(3):
+            v[k, i] += f[k, i] * im
+            w[k, i] += t[k, i] * ii
+            x[k, i] += v[k, i] * dt
+            d = x[k, i] - x_ref[k, i]
+            d2 += d * d
+        if d2 > limit2:
+            cuda.atomic.max(flags, q, NEEDS_REBUILD)
+
+
+@cuda.jit
+def close_pairs(n, dt, x, v, w, radius, body, box, params, nbr, nsx, nsy, ncount, memory, part):
+    """Book the second half of the last dissipated work of every listed pair (on its lower
+    index's side) before the list is replaced (adem.model.contact.closing_power)."""
+    i = cuda.grid(1)
+    if i >= n:
+        return
+    b = body[i]
+    p = params[b]
+    for k in range(ncount[i]):
+        j = nbr[k, i]
+        if i < j:
+            dx, dy, dz = _separation(x, i, j, nsx[k, i], nsy[k, i], box[b, 0], box[b, 1])
+            pw = _closing(dx, dy, dz, radius[i], radius[j], v[0, i], v[1, i], v[2, i], v[0, j], v[1, j], v[2, j],
+                          w[0, i], w[1, i], w[2, i], w[0, j], w[1, j], w[2, j], p,
+                          (memory[0, k, i], memory[1, k, i], memory[2, k, i], memory[3, k, i], memory[4, k, i],
+                           memory[5, k, i], memory[6, k, i], memory[7, k, i], memory[8, k, i]))
+            for c in range(4):
+                part[c, i] += pw[c] * dt
+
+
+@cuda.jit
+def kinetic(n, v, w, masses, inertia, part):
+    """½ m v² and ½ I ω² of every grain into part rows 11, 12."""
+    i = cuda.grid(1)
+    if i < n:
+        part[11, i] = 0.5 * masses[i] * (v[0, i] ** 2 + v[1, i] ** 2 + v[2, i] ** 2)
+        part[12, i] = 0.5 * inertia[i] * (w[0, i] ** 2 + w[1, i] ** 2 + w[2, i] ** 2)
+
+
+@cuda.jit
+def reduce(offsets, values, out):
+    """out[b, r] = the sum over body b's grains of values[r] (row 10, the largest overlap:
+    the maximum), block (b, r) in a fixed tree order: the same bits at every call."""
+    b = cuda.blockIdx.x
+    r = cuda.blockIdx.y
+    tid = cuda.threadIdx.x
+    shared = cuda.shared.array(REDUCE_THREADS, dtype="float64")
+    is_max = r == 10
+    s = 0.0
+    for i in range(offsets[b] + tid, offsets[b + 1], REDUCE_THREADS):
+        s = max(s, values[r, i]) if is_max else s + values[r, i]
+    shared[tid] = s
+    cuda.syncthreads()
+    half = REDUCE_THREADS // 2
+    while half > 0:
+        if tid < half:
+            shared[tid] = max(shared[tid], shared[tid + half]) if is_max else shared[tid] + shared[tid + half]
+        cuda.syncthreads()
+        half //= 2
+    if tid == 0:
+        out[b, r] = shared[0]
+
+
+# ---------------------------------------------------------------------- neighbour list
+@cuda.jit
+def wrap(n, x, images, body, box):
+    """Fold x, y into [0, L) of the grain's body and count the crossings in images."""
+    i = cuda.grid(1)
+    if i >= n:
+        return
+    b = body[i]
+    for k in range(2):
+        length = box[b, k]
+        c = math.floor(x[k, i] / length)
+        if c != 0:
+            x[k, i] -= c * length
+            images[k, i] += c
+            if x[k, i] >= length:  # round-off of a value just below 0
+                x[k, i] -= length
+                images[k, i] += 1
+
+
+@cuda.jit
+def z_range(n, x, body, z_lo, z_hi):
+    """Lowest and highest z per body (atomic min / max: exact in any order)."""
+    i = cuda.grid(1)
+    if i < n:
+        cuda.atomic.min(z_lo, body[i], x[2, i])
+        cuda.atomic.max(z_hi, body[i], x[2, i])
+
+
+@cuda.jit(device=True)
+def _cell(x, i, b, grid, fgrid):
+    """(ix, iy, iz) of grain i in its body's grid: grid[b] = (nx, ny, nz, first cell),
+    fgrid[b] = (lowest z, z cell size, lx, ly) [m]."""
+    nx = grid[b, 0]
+    ny = grid[b, 1]
+    ix = min(int(x[0, i] / fgrid[b, 2] * nx), nx - 1)
+    iy = min(int(x[1, i] / fgrid[b, 3] * ny), ny - 1)
+    iz = min(int((x[2, i] - fgrid[b, 0]) / fgrid[b, 1]), grid[b, 2] - 1)
+    return ix, iy, iz
+
+
+@cuda.jit
+def bin_count(n, x, body, grid, fgrid, cell, counts):
+    """Each grain's cell (z-major within its body, bodies one after another) and the
+    number of grains per cell."""
+    i = cuda.grid(1)
+    if i >= n:
+        return
+    b = body[i]
+    ix, iy, iz = _cell(x, i, b, grid, fgrid)
+    c = grid[b, 3] + (iz * grid[b, 1] + iy) * grid[b, 0] + ix
+    cell[i] = c
+    cuda.atomic.add(counts, c, 1)
+
+
+@cuda.jit
+def bin_fill(n, cell, start, fill, items):
+    """Grains into their cells' slots (in any order; bin_sort orders each cell)."""
+    i = cuda.grid(1)
+    if i < n:
+        c = cell[i]
+        items[start[c] + cuda.atomic.add(fill, c, 1)] = i
+
+
+@cuda.jit
+def bin_sort(n_cells, start, items):
+    """Each cell's grains in ascending index (insertion sort: cells hold a few grains),
+    so that the neighbour list does not depend on the order of bin_fill's atomics."""
+    c = cuda.grid(1)
+    if c >= n_cells:
+        return
+    for a in range(start[c] + 1, start[c + 1]):
+        key = items[a]
+        k = a - 1
+        while k >= start[c] and items[k] > key:
+            items[k + 1] = items[k]
+            k -= 1
+        items[k + 1] = key
+
+
+@cuda.jit
+def neighbours(n, x, radius, immobile, body, box, grid, fgrid, start, items, skin, nbr, nsx, nsy, ncount, overflow):
+    """Every grain's partners within R_i + R_j + skin (both grains immobile: left out), in
+    cell order and ascending index within a cell, with j's periodic shift in box lengths;
+    a grain with more partners than slots raises ``overflow`` to its count."""
+    i = cuda.grid(1)
+    if i >= n:
+        return
+    b = body[i]
+    lx = box[b, 0]
+    ly = box[b, 1]
+    nx = grid[b, 0]
+    ny = grid[b, 1]
+    nz = grid[b, 2]
+    ix, iy, iz = _cell(x, i, b, grid, fgrid)
+    ox0 = -1 if nx >= 3 else 0
+    ox1 = 1 if nx >= 2 else 0
+    oy0 = -1 if ny >= 3 else 0
+    oy1 = 1 if ny >= 2 else 0
+    slots = nbr.shape[0]
+    count = 0
+    for dz in range(-1, 2):
+        jz = iz + dz
+        if jz < 0 or jz >= nz:
+            continue
+        for ox in range(ox0, ox1 + 1):
+            jx = (ix + ox) % nx
+            for oy in range(oy0, oy1 + 1):
+                jy = (iy + oy) % ny
+                cc = grid[b, 3] + (jz * ny + jy) * nx + jx
+                for a in range(start[cc], start[cc + 1]):
+                    j = items[a]
+                    if j == i or (immobile[i] != 0 and immobile[j] != 0):
+                        continue
+                    dx = x[0, j] - x[0, i]
+                    dy = x[1, j] - x[1, i]
+                    sx = 0
+                    sy = 0
+                    if dx > 0.5 * lx:
+                        sx = -1
+                    elif dx < -0.5 * lx:
+                        sx = 1
+                    if dy > 0.5 * ly:
+                        sy = -1
+                    elif dy < -0.5 * ly:
+                        sy = 1
+                    dx += sx * lx
+                    dy += sy * ly
+                    ddz = x[2, j] - x[2, i]
+                    cut = radius[i] + radius[j] + skin
+                    if dx * dx + dy * dy + ddz * ddz < cut * cut:
+                        if count < slots:
+                            nbr[count, i] = j
+                            nsx[count, i] = sx
+                            nsy[count, i] = sy
+                        count += 1
+    ncount[i] = min(count, slots)
+    if count > slots:
+        cuda.atomic.max(overflow, 0, count)
