@@ -43,8 +43,9 @@ from .state import Box, State  # noqa: E402
 __all__ = ["Material", "Box", "State", "__version__"]
 
 from .simulation import Simulation, SimulationUnstable  # noqa: E402
+from .ensemble import Ensemble  # noqa: E402
 
-__all__ += ["Simulation", "SimulationUnstable"]
+__all__ += ["Simulation", "SimulationUnstable", "Ensemble"]
 
 from . import analysis, build, io  # noqa: E402  (adem.io.read_lammps_data etc. after `import adem`)
 

@@ -218,44 +218,13 @@ class Simulation:
         An instability raises SimulationUnstable; the state is then the last good one
         (at most ``check_every`` steps before the failure).
         """
-        if steps is not None and not (isinstance(steps, (int, np.integer)) and steps >= 0):
-            raise ValueError(f"steps must be a number of steps >= 0, got {steps!r}")
-        if not (isinstance(check_every, int) and check_every > 0):
-            raise ValueError(f"check_every must be a positive number of steps, got {check_every!r}")
-        caps = [int(steps)] if steps is not None else []
-        if max_steps is not None:
-            caps.append(int(max_steps))
-        if max_time is not None:
-            caps.append(int(math.ceil(float(max_time) / self.dt - 1e-9)))
-        if not caps:
-            raise ValueError("run() needs steps, max_steps or max_time (until alone could run forever)")
-        total = max(0, min(caps))
-        self._sync_in()
-        bar = _progress_bar(total, self.dt) if progress else None
-        done = 0
-        try:
-            while done < total:
-                chunk = min(total - done, check_every - self.step % check_every,
-                            *(o.every - self.step % o.every for o in self._observers))
-                self._advance(chunk)
-                self.engine.pull(self.state, self.forces, self.torques)
-                done += chunk
-                if bar is not None:
-                    bar.set_postfix_str(f"t = {self.time:.4e} s", refresh=False)
-                    bar.update(chunk)
-                for o in self._observers:
-                    if self.step % o.every == 0:
-                        o.callback(self)
-                if until is not None and self.step % check_every == 0 and until(self):
-                    break
-        finally:
-            if bar is not None:
-                bar.close()
-        return done
+        total = total_steps(steps, max_steps, max_time, check_every, self.dt)
+        return drive([self], self._advance, total, check_every, progress,
+                     stop=None if until is None else lambda at_check: until(self))
 
     def _advance(self, nsteps: int) -> None:
-        """``nsteps`` steps of the engine; on an instability, back to the state before
-        them and SimulationUnstable."""
+        """``nsteps`` steps of the engine, the state handed back; on an instability, back to
+        the state before them and SimulationUnstable."""
         good = self.engine.snapshot(), self.step
         completed, status = self.engine.advance(nsteps)
         self.step += completed
@@ -264,11 +233,8 @@ class Simulation:
             self.engine.restore(good[0])
             self.step = good[1]
             self.engine.pull(self.state, self.forces, self.torques)
-            what = ("a non-finite force or torque" if status == base.UNSTABLE_NONFINITE else
-                    f"an overlap beyond {self.max_overlap} of a grain radius")
-            raise SimulationUnstable(
-                f"the run went unstable at step {failed_at} (t = {failed_at * self.dt:.6e} s) with {what}; "
-                f"the state was restored to step {self.step}. Reduce dt or check the input.")
+            raise SimulationUnstable(unstable_message(status, failed_at, self.step, self.dt, self.max_overlap))
+        self.engine.pull(self.state, self.forces, self.torques)
 
     # ------------------------------------------------------------------ observables
     def observables(self) -> dict:
@@ -337,6 +303,60 @@ class Simulation:
                    max_overlap=float(attrs["max_overlap"]),
                    rebuild_every_step=bool(attrs["rebuild_every_step"]),
                    check_time_step=bool(attrs.get("check_time_step", True)), _checkpoint=ck)
+
+
+def unstable_message(status: int, failed_at: int, restored_to: int, dt: float, max_overlap: float) -> str:
+    what = ("a non-finite force or torque" if status == base.UNSTABLE_NONFINITE else
+            f"an overlap beyond {max_overlap} of a grain radius")
+    return (f"the run went unstable at step {failed_at} (t = {failed_at * dt:.6e} s) with {what}; "
+            f"the state was restored to step {restored_to}. Reduce dt or check the input.")
+
+
+def total_steps(steps, max_steps, max_time, check_every, dt: float) -> int:
+    """The number of steps a run() asks for (arguments as Simulation.run)."""
+    if steps is not None and not (isinstance(steps, (int, np.integer)) and steps >= 0):
+        raise ValueError(f"steps must be a number of steps >= 0, got {steps!r}")
+    if not (isinstance(check_every, int) and check_every > 0):
+        raise ValueError(f"check_every must be a positive number of steps, got {check_every!r}")
+    caps = [int(steps)] if steps is not None else []
+    if max_steps is not None:
+        caps.append(int(max_steps))
+    if max_time is not None:
+        caps.append(int(math.ceil(float(max_time) / dt - 1e-9)))
+    if not caps:
+        raise ValueError("run() needs steps, max_steps or max_time (until alone could run forever)")
+    return max(0, min(caps))
+
+
+def drive(members: list, advance, total: int, check_every: int, progress: bool, stop=None) -> int:
+    """The run loop of one simulation or an ensemble's members: ``advance(n)`` moves every
+    member n steps (and hands their states back), in pieces that end at every member's
+    observer steps and check steps; ``stop(at_check)`` (at_check: the members now at a
+    check step) ends the run early.  Returns the steps done."""
+    for m in members:
+        m._sync_in()
+    bar = _progress_bar(total, members[0].dt) if progress else None
+    done = 0
+    try:
+        while done < total:
+            chunk = min(total - done, *(check_every - m.step % check_every for m in members),
+                        *(o.every - m.step % o.every for m in members for o in m._observers))
+            advance(chunk)
+            done += chunk
+            if bar is not None:
+                bar.set_postfix_str(f"t = {members[0].time:.4e} s", refresh=False)
+                bar.update(chunk)
+            for m in members:
+                for o in m._observers:
+                    if m.step % o.every == 0:
+                        o.callback(m)
+            at_check = [m for m in members if m.step % check_every == 0]
+            if stop is not None and at_check and stop(at_check):
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+    return done
 
 
 def _progress_bar(total: int, dt: float):

@@ -102,6 +102,7 @@ class CudaEngine(Engine):
         self.rebuilds = 0
         self._version = 0
         self._reduced = None
+        self._hosted = None
         self._upload([m[:4] for m in members])
         if all(m[5] is None for m in members):
             self._rebuild(close=False)
@@ -147,13 +148,21 @@ class CudaEngine(Engine):
     def _member(self, b: int):
         return self.bodies[b].start, self.bodies[b].stop
 
+    def _host(self) -> dict:
+        """Positions, velocities, spins, images, forces and torques on the host, (3, N)
+        (cached until the state changes: an ensemble's members share one copy)."""
+        if self._hosted is None or self._hosted[0] != self._version:
+            self._hosted = (self._version, {name: getattr(self, f"_{name}").copy_to_host() for name in
+                                            ("x", "v", "w", "images", "f", "t")})
+        return self._hosted[1]
+
     def pull(self, state: State, forces, torques, body: int = 0) -> None:
         a, z = self._member(body)
-        x, v, w = self._x.copy_to_host(), self._v.copy_to_host(), self._w.copy_to_host()
-        images, f, t = self._images.copy_to_host(), self._f.copy_to_host(), self._t.copy_to_host()
-        for user, mine, name in ((state.positions, x, "positions"), (state.velocities, v, "velocities"),
-                                 (state.angular_velocities, w, "angular_velocities"), (state.images, images, "images"),
-                                 (forces, f, None), (torques, t, None)):
+        h = self._host()
+        for user, mine, name in ((state.positions, h["x"], "positions"), (state.velocities, h["v"], "velocities"),
+                                 (state.angular_velocities, h["w"], "angular_velocities"),
+                                 (state.images, h["images"], "images"), (forces, h["f"], None),
+                                 (torques, h["t"], None)):
             user[:] = mine[:, a:z].T
             if name is not None:
                 self._seen[name][a:z] = mine[:, a:z].T
@@ -223,6 +232,7 @@ class CudaEngine(Engine):
         self._x_ref = cuda.device_array_like(self._x)
         self._x_ref.copy_to_device(self._x)
         self.rebuilds += 1
+        self._changed()
 
     def rebuild(self) -> None:
         self._rebuild()
