@@ -310,3 +310,58 @@ def test_arrival_speed_of_a_front_moving_slice_by_slice_is_its_speed():
     mid, v = arrival_speed(t, fronts)
     assert mid.size == z.size - 1
     assert np.allclose(v[1:], speed, rtol=0.05)  # resolved to the observation interval
+
+
+# --------------------------------------------------------------------------- smoothed V(z)
+def test_smoothed_speed_of_a_constant_speed_front_is_exact():
+    from adem.analysis import smoothed_arrival_speed
+
+    speed, slice_ = 3.0, 4e-6
+    z = (np.arange(20) + 0.5) * slice_
+    times = np.concatenate(([0.0, 1e-7], 2e-7 + z / speed))         # two samples before the wave
+    fronts = np.concatenate(([np.nan, np.nan], z))
+    zs, v, err = smoothed_arrival_speed(times, fronts, window=5)
+    np.testing.assert_array_equal(zs, z)
+    assert np.all(np.isnan(v[:2])) and np.all(np.isnan(v[-2:])) and np.all(np.isnan(err[[0, 1, -2, -1]]))
+    np.testing.assert_allclose(v[2:-2], speed, rtol=1e-9)
+    assert np.all(err[2:-2] < 1e-9 * speed)
+
+
+def test_smoothed_speed_recovers_a_z_dependent_speed_within_its_error_and_scatters_less_than_raw():
+    from adem.analysis import arrival_speed, smoothed_arrival_speed
+
+    slice_, n, a, b = 4e-6, 60, 2.0, 3e4                          # V(z) = a + b z: 2 → 9 m/s over 240 µm
+    z = (np.arange(n) + 0.5) * slice_
+    exact = np.log1p(b * z / a) / b                                 # t(z) = ∫ dz / V
+    rng = np.random.default_rng(17)
+    times = np.sort(exact + rng.normal(0.0, 0.15e-6, n))            # arrival jitter 0.15 µs (a slice is 0.4–2 µs)
+    zs, v, err = smoothed_arrival_speed(times, z, window=9)
+    true = a + b * zs
+    inside = np.isfinite(v)
+    assert np.count_nonzero(inside) == n - 8
+    pull = (v[inside] - true[inside]) / err[inside]
+    # within its error band: a 1σ band covers about 68 %; errors from 7 degrees of freedom have long tails
+    assert np.mean(np.abs(pull) < 2) > 0.75 and np.mean(np.abs(pull) < 3) > 0.9, pull   # (199/200 seeds pass)
+    z_mid, v_raw = arrival_speed(times, z)
+    raw_scatter = np.std(v_raw / (a + b * z_mid) - 1)
+    smooth_scatter = np.std(v[inside] / true[inside] - 1)
+    assert smooth_scatter < 0.25 * raw_scatter, (smooth_scatter, raw_scatter)
+    assert abs(np.mean(v[inside] / true[inside] - 1)) < 0.05        # no visible bias from the curvature
+
+
+def test_smoothed_speed_with_a_window_wider_than_the_data_is_nan_and_a_bad_window_is_refused():
+    from adem.analysis import smoothed_arrival_speed
+    from adem.io.config import ConfigError, resolve_config
+
+    times, fronts = np.arange(4.0) * 1e-6, np.arange(1.0, 5.0) * 1e-6
+    z, v, err = smoothed_arrival_speed(times, fronts, window=5)
+    assert z.size == v.size == err.size == 4 and np.all(np.isnan(v)) and np.all(np.isnan(err))
+    z, v, err = smoothed_arrival_speed([], [], window=3)
+    assert z.size == v.size == err.size == 0
+    for bad in (4, 1, 3.0, True):
+        with pytest.raises(ValueError, match="odd number of arrivals"):
+            smoothed_arrival_speed(times, fronts, window=bad)
+    base = {"aggregate": {"length": 30, "width": 10, "filling": 0.2}, "impact": {"velocity": 0.3}}
+    assert resolve_config(base)["analysis"]["wave_window"] == 5
+    with pytest.raises(ConfigError, match="wave_window"):
+        resolve_config({**base, "analysis": {"wave_window": 4}})

@@ -65,18 +65,48 @@ def velocity_profiles(frames: list, thickness: float, v_impact: float, ax=None):
     return fig
 
 
+def wave_speed_profile(ax, wave: dict, color: str = "C0", label: str | None = None) -> bool:
+    """V(z) of one run's ``results["wave"]`` on ``ax``: the smoothed speed (local fits over a
+    window of front arrivals) as a line with a shaded ±1σ band, the raw speeds between
+    successive arrivals as faint points.  Logarithmic V axis (the raw speeds spread over
+    decades); where V − σ ≤ 0 the band runs down to below everything drawn.  Returns
+    whether anything was drawn."""
+    z_raw = np.asarray(wave.get("arrival_z", []), float)
+    v_raw = np.asarray(wave.get("arrival_speed", []), float)
+    smooth = wave.get("smoothed_speed", {})
+    z, v, err = (np.asarray(smooth.get(k, []), float) for k in ("z", "speed", "speed_error"))
+    drawn = False
+    if z_raw.size and z_raw.size == v_raw.size:
+        raw = "between successive arrivals"
+        ax.plot(z_raw * UM, v_raw, "o", ms=4, color=color, alpha=0.35, mec="none",
+                label=raw if label is None else f"{label}: {raw}")
+        drawn = True
+    if z.size and z.size == v.size == err.size and np.any(np.isfinite(v)):
+        window = smooth.get("window_arrivals")
+        band = f"fit over {window} arrivals ± 1σ" if window else "smoothed ± 1σ"
+        ax.plot(z * UM, v, "-", color=color, lw=1.5, label=band if label is None else f"{label}: {band}")
+        lower = v - err
+        shown = np.concatenate([v_raw, v, lower])
+        floor = 0.5 * np.min(shown[np.isfinite(shown) & (shown > 0)])
+        ax.fill_between(z * UM, np.where(lower > 0, lower, floor), v + err, color=color, alpha=0.2, lw=0)
+        drawn = True
+    if drawn:
+        ax.set_yscale("log")
+    return drawn
+
+
 def wave(results: dict):
-    """Wave-front position against time, and wave speed against position."""
+    """Wave-front position against time, and wave speed V(z) against position."""
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     w = results.get("wave", {})
     t, front = np.asarray(w.get("time", [])), np.asarray(w.get("front", []))
     a1.plot(t * 1e6, front * UM, ".-")
     a1.set_xlabel("time [µs]")
     a1.set_ylabel("wave front z [µm]")
-    if len(w.get("arrival_z", [])):
-        a2.plot(np.asarray(w["arrival_z"]) * UM, w["arrival_speed"], "o-", ms=3)
+    if wave_speed_profile(a2, w):
+        a2.legend(fontsize=7)
     a2.set_xlabel("wave front z [µm]")
-    a2.set_ylabel("wave speed V [m/s] (between front arrivals)")
+    a2.set_ylabel("wave speed V [m/s]")
     return fig
 
 

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 from .experiments import rundir  # noqa: E402
 from .experiments.study import _fit_groups, _number  # noqa: E402
-from .plots import UM, _save  # noqa: E402
+from .plots import _save, wave_speed_profile  # noqa: E402
 
 __all__ = ["plot_study", "write_report"]
 
@@ -137,12 +137,7 @@ def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple
         drawn = 0
         for row in (members[0], members[-1]):
             wave = rundir.read_json(os.path.join(out_dir, "runs", row["name"], "results.json")).get("wave", {})
-            front = np.asarray(wave.get("arrival_z", []), float)
-            speed = np.asarray(wave.get("arrival_speed", []), float)
-            if front.size and front.size == speed.size:
-                color = f"C{drawn}"
-                ax.plot(front * UM, speed, "o-", ms=3, color=color, alpha=0.7,
-                        label=f"v = {row['velocity']} m/s ({row['name']})")
+            if wave_speed_profile(ax, wave, color=f"C{drawn}", label=f"v = {row['velocity']} m/s ({row['name']})"):
                 drawn += 1
         if drawn:
             ax.set_xlabel("wave front position z above the wall [µm]")
@@ -150,7 +145,9 @@ def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple
             ax.set_title(_label(series, group, True), fontsize=9)
             ax.legend(fontsize=7)
             _save(fig, plots, "wave_speed")
-            figures.append(("compaction-wave speed V(z) for the slowest and the fastest impact", "wave_speed"))
+            figures.append(("compaction-wave speed V(z) for the slowest and the fastest impact: local fits of the "
+                            "front's arrival time against z with a ±1σ band, raw speeds between arrivals as "
+                            "faint points", "wave_speed"))
         else:
             plt.close(fig)
             notes.append("skipped the wave speed V(z): the runs recorded no wave front")

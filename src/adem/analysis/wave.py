@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .fits import linear_fit
 from .profiles import slice_edges, slice_index
 
-__all__ = ["velocity_profile", "wave_front", "wave_speed"]
+__all__ = ["velocity_profile", "wave_front", "wave_speed", "front_arrivals", "arrival_speed",
+           "smoothed_arrival_speed"]
 
 
 def velocity_profile(positions, velocities, slice_thickness: float, z_wall: float = 0.0,
@@ -98,8 +100,39 @@ def front_arrivals(times, fronts) -> tuple[np.ndarray, np.ndarray]:
 
 def arrival_speed(times, fronts) -> tuple[np.ndarray, np.ndarray]:
     """Wave speed V(z) [m/s] between successive arrivals of the front, placed at the
-    midpoints [m] of the arrival positions: V = Δz / Δt_arrival."""
+    midpoints [m] of the arrival positions: V = Δz / Δt_arrival.  Raw: one slice and one
+    observation interval per value, so it scatters widely; see :func:`smoothed_arrival_speed`."""
     z, t = front_arrivals(times, fronts)
     if z.size < 2:
         return np.empty(0), np.empty(0)
     return 0.5 * (z[1:] + z[:-1]), np.diff(z) / np.diff(t)
+
+
+def smoothed_arrival_speed(times, fronts, window: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Wave speed V(z) [m/s] from a local straight-line fit of the front's arrival time
+    against its position, over a sliding window of ``window`` consecutive arrivals.
+
+    The arrivals are those of :func:`front_arrivals` (the front advances a slice at a time,
+    so ``window`` arrivals are about ``window`` slices).  At arrival k the window holds
+    arrivals k − h … k + h (``window`` = 2h + 1, odd, ≥ 3); t = a + s z is fitted by
+    ordinary least squares and V = 1/s, with the error σ_V = σ_s / s² propagated from the
+    slope's standard error σ_s (from the residual scatter, n − 2 degrees of freedom).
+    Neighbouring values share arrivals, so their errors are correlated; the error does
+    not include the bias of fitting a straight line where V changes within the window.
+
+    Returns (z [m], V [m/s], σ_V [m/s]), aligned with the arrivals: z their positions,
+    V and σ_V NaN within h arrivals of either end, where the window is not full, and so
+    everywhere when there are fewer arrivals than ``window``.  Raises ValueError for a
+    window that is not an odd integer ≥ 3.
+    """
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 3 or window % 2 == 0:
+        raise ValueError(f"window must be an odd number of arrivals >= 3, got {window!r}")
+    z, t = front_arrivals(times, fronts)
+    speed, error = np.full(z.shape, np.nan), np.full(z.shape, np.nan)
+    half = int(window) // 2
+    for k in range(half, z.size - half):
+        part = slice(k - half, k + half + 1)
+        fit = linear_fit(z[part] - z[k], t[part])
+        speed[k] = 1.0 / fit.slope
+        error[k] = fit.slope_error / fit.slope**2
+    return z, speed, error

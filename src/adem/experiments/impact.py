@@ -245,7 +245,14 @@ def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh:
 # ----------------------------------------------------------------------------- analysis
 def measure(initial: State, final: State, series: dict, config: dict) -> dict:
     """Every measurement of model.md §6 from the states before and after impact and the time
-    series: lengths [m], filling factors, the linear profile fit, the wave, fragmentation."""
+    series: lengths [m], filling factors, the linear profile fit, the wave, fragmentation.
+
+    ``wave``: the front's ``time`` [s] and position ``front`` [m] where it exists, its
+    finite-difference ``speed`` [m/s] and straight-line ``mean_speed`` (± ``mean_speed_error``);
+    the raw V(z) between successive front arrivals (``arrival_z`` [m], ``arrival_speed``
+    [m/s]); and ``smoothed_speed``, V(z) from local fits of the arrival time against z over
+    ``analysis.wave_window`` arrivals (``z`` [m], ``speed`` and ``speed_error`` [m/s], NaN
+    where the window is not full; analysis.smoothed_arrival_speed)."""
     radius = float(final.radii.max())
     thickness = config["analysis"]["slice_thickness"] * radius
     area = final.box.area
@@ -282,6 +289,9 @@ def measure(initial: State, final: State, series: dict, config: dict) -> dict:
             wave["mean_speed"], wave["mean_speed_error"] = line.slope, line.slope_error
     z_mid, v_arrival = analysis.arrival_speed(times, fronts)
     wave["arrival_z"], wave["arrival_speed"] = z_mid, v_arrival
+    window = config["analysis"]["wave_window"]
+    z_arrival, v_smooth, v_error = analysis.smoothed_arrival_speed(times, fronts, window)
+    wave["smoothed_speed"] = {"z": z_arrival, "speed": v_smooth, "speed_error": v_error, "window_arrivals": window}
     out["wave"] = wave
     frag = analysis.fragments(final.positions, final.radii, final.box, final.immobile)
     out["fragment_fraction"] = frag.fraction_outside_largest

@@ -57,6 +57,10 @@ def _lever(v):
     return None if v in ("radius", "contact") else "'radius' or 'contact'"
 
 
+def _odd_window(v):
+    return None if v >= 3 and v % 2 == 1 else "an odd number of front arrivals >= 3"
+
+
 def _material_keys() -> dict:
     silica = Material.silica()
     docs = {"radius": "m", "density": "kg/m³", "youngs_modulus": "Pa", "poisson_ratio": "-",
@@ -107,6 +111,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "analysis": {
         "slice_thickness": Key((int, float), 5.3, check=_positive, doc="filling-profile slices, in grain radii"),
         "wave_threshold": Key((int, float), 0.01, check=_positive, doc="front: relative deviation from v_impact"),
+        "wave_window": Key(int, 5, check=_odd_window,
+                           doc="smoothed V(z): consecutive front arrivals (about slices) per local fit of "
+                               "arrival time against z; odd, >= 3"),
     },
 }
 
