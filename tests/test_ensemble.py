@@ -73,11 +73,11 @@ def test_cuda_ensemble_equals_the_bodies_run_one_by_one():
     _assert_close(together[0], alone[0], 1e-12)
 
 
-def test_ensemble_until_waits_for_every_member():
+def test_ensemble_until_ends_each_member_at_its_own_step():
     members = _members("cpu")
     steps = adem.Ensemble(members).run(max_steps=2000, until=lambda s: s.step >= 400 + 100 * members.index(s),
                                        check_every=100)
-    assert steps == 600 and all(m.step == 600 for m in members)
+    assert steps == 600 and [m.step for m in members] == [400, 500, 600]
 
 
 def test_ensemble_members_must_share_backend_and_time_step():
@@ -87,3 +87,20 @@ def test_ensemble_members_must_share_backend_and_time_step():
         adem.Ensemble([a, b])
     with pytest.raises(ValueError, match="twice"):
         adem.Ensemble([a, a])
+
+
+@pytest.mark.parametrize("backend", ["cpu", "cuda"])
+def test_members_that_are_done_leave_and_the_rest_run_as_alone(backend):
+    """Per-member caps and stop conditions: each member ends where it would alone, and
+    the others go on (on the GPU repacked without it)."""
+    if backend == "cuda":
+        pytest.importorskip("numba_cuda")
+    alone = _members("cpu")
+    for sim, n in zip(alone, (150, 300, 200)):
+        sim.run(n)
+    together = _members(backend)
+    until = lambda s: s is together[2] and s.step >= 200  # noqa: E731
+    most = adem.Ensemble(together).run(max_steps=[150, 300, 1000], until=until, check_every=50)
+    assert most == 300 and [m.step for m in together] == [150, 300, 200]
+    for a, b in zip(together, alone):
+        _assert_close(a, b, 0 if backend == "cpu" else 1e-12)

@@ -8,6 +8,8 @@ import argparse
 import os
 import sys
 
+from .engine import BackendUnavailable
+
 __all__ = ["main"]
 
 
@@ -108,7 +110,7 @@ def _cmd_study(args) -> None:
 
     out = run_study(args.study, args.out, scheduler=args.scheduler, workers=args.workers,
                     threads_per_worker=args.threads_per_worker, retry_failed=args.retry_failed,
-                    progress=not args.quiet)
+                    progress=not args.quiet, backend=args.backend, ensemble_grains=args.ensemble_grains)
     print(f"{out['points']} points: {len(out['finished'])} finished ({len(out['ran'])} run now), "
           f"{len(out['failed'])} failed")
     for name, failure in out["failed"].items():
@@ -177,6 +179,11 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--workers", type=int, help="local cluster workers (default: cores / threads per worker)")
     st.add_argument("--threads-per-worker", type=int, help="threads per worker = Numba threads per run (default 1)")
     st.add_argument("--retry-failed", action="store_true", help="rerun the points that failed before")
+    st.add_argument("--backend", choices=("cpu", "cuda"),
+                    help="run.backend of every point (default: the configuration's); cuda packs the points into "
+                         "ensembles, one worker per GPU")
+    st.add_argument("--ensemble-grains", type=int, default=2_000_000,
+                    help="with --backend cuda: about this many grains per ensemble (default 2e6)")
     st.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
     st.set_defaults(func=_cmd_study)
 
@@ -192,7 +199,7 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
         args.func(args)
-    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+    except (ValueError, FileExistsError, FileNotFoundError, BackendUnavailable) as exc:
         print(f"adem {args.command}: error: {exc}", file=sys.stderr)
         return 2
     return 0

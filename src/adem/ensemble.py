@@ -42,22 +42,29 @@ class Ensemble:
         self.backend = first.backend
         self.dt = first.dt
         self._shared = None
+        self._active = list(self.members)
+        self._running = list(self.members)
         if self.backend == "cuda":
             self._pack()
 
-    def _pack(self) -> None:
-        """One CudaEngine for all members, continuing each from its engine's checkpoint."""
+    def _pack(self, members=None) -> None:
+        """One CudaEngine for ``members`` (default all), continuing each from its engine's
+        checkpoint."""
         from .engine.cuda.engine import CudaEngine
 
+        self._active = list(self.members if members is None else members)
+        if not self._active:
+            self._shared = None
+            return
         rows = []
-        for m in self.members:
+        for m in self._active:
             m._sync_in()
             arrays, attrs = m.engine.checkpoint()
             rows.append((m.state, m.forces, m.torques, m.external_force, m.params, {**arrays, **attrs}))
-        first = self.members[0]
+        first = self._active[0]
         self._shared = CudaEngine.ensemble(rows, dt=first.dt, skin=first.skin, max_overlap=first.max_overlap,
                                            rebuild_every_step=first.rebuild_every_step)
-        for b, m in enumerate(self.members):
+        for b, m in enumerate(self._active):
             m.engine = _Member(self._shared, b)
 
     def release(self) -> None:
@@ -66,52 +73,78 @@ class Ensemble:
             return
         from .engine.cuda.engine import CudaEngine
 
-        for b, m in enumerate(self.members):
+        for b, m in enumerate(self._active):
             arrays, attrs = self._shared.checkpoint(b)
             m.engine = CudaEngine(m.state, m.forces, m.torques, m.external_force, m.params, dt=m.dt, skin=m.skin,
                                   max_overlap=m.max_overlap, rebuild_every_step=m.rebuild_every_step,
                                   checkpoint={**arrays, **attrs})
         self._shared = None
 
-    def run(self, steps: int | None = None, *, until=None, max_steps: int | None = None,
-            max_time: float | None = None, check_every: int = 1000, progress: bool = False) -> int:
-        """Advance every member as Simulation.run would; ``until(sim)`` is asked of each
-        member at its check steps, and the run ends once it holds for all (a member that
-        is done runs on with the others).  An instability of any member restores all of
-        them to the last good step and raises SimulationUnstable naming the member (on the
-        GPU: the ensemble)."""
-        total = total_steps(steps, max_steps, max_time, check_every, self.dt)
-        finished: set[int] = set()
+    def run(self, steps: int | None = None, *, until=None, max_steps=None, max_time: float | None = None,
+            check_every: int = 1000, progress: bool = False) -> int:
+        """Advance every member as its own Simulation.run would: ``steps``, ``max_steps`` (a
+        number, or one per member) and ``max_time`` cap each member, and ``until(sim)``, asked
+        of each member at its check steps, ends that member's run.  A member that is done
+        leaves the ensemble (the others go on, repacked), so each member's run is the one it
+        would have alone.  An instability of any member restores the members still running
+        to their last good step and raises SimulationUnstable (on the GPU it cannot say which
+        member).  Returns the most steps any member made."""
+        caps = list(max_steps) if isinstance(max_steps, (list, tuple)) else [max_steps] * len(self.members)
+        if len(caps) != len(self.members):
+            raise ValueError(f"max_steps: one per member ({len(self.members)}), got {len(caps)}")
+        remaining = {id(m): total_steps(steps, cap, max_time, check_every, self.dt)
+                     for m, cap in zip(self.members, caps)}
+        active = [m for m in self.members if remaining[id(m)] > 0]
+        if self.backend == "cuda" and [id(m) for m in active] != [id(m) for m in self._active]:
+            self.release()
+            self._pack(active)
+        most = 0
+        while active:
+            finished: list = []
 
-        def stop(at_check) -> bool:
-            finished.update(id(m) for m in at_check if until(m))
-            return len(finished) == len(self.members)
+            def stop(at_check) -> bool:
+                finished.extend(m for m in at_check if until(m))
+                return bool(finished)
 
-        return drive(self.members, self._advance, total, check_every, progress, None if until is None else stop)
+            self._running = active
+            done = drive(active, self._advance, min(remaining[id(m)] for m in active), check_every, progress,
+                         None if until is None else stop)
+            most += done
+            for m in active:
+                remaining[id(m)] -= done
+            still = [m for m in active if remaining[id(m)] > 0 and all(m is not f for f in finished)]
+            if len(still) == len(active) or not still:  # all go on, or all are done (and stay packed)
+                break
+            if self.backend == "cuda":
+                self.release()
+                self._pack(still)
+            active = still
+        return most
 
     def _advance(self, nsteps: int) -> None:
-        good = [(m.engine.snapshot() if self._shared is None else None, m.step) for m in self.members]
+        members = self._running
+        good = [(m.engine.snapshot() if self._shared is None else None, m.step) for m in members]
         if self._shared is not None:
             shared_good = self._shared.snapshot()
             completed, status = self._shared.advance(nsteps)
             if status == base.OK:
-                for m in self.members:
+                for m in members:
                     m.step += completed
                     m.engine.pull(m.state, m.forces, m.torques)
                 return
             self._shared.restore(shared_good)
             failed, who = good[0][1] + completed + 1, "a member of the ensemble"
         else:
-            for index, m in enumerate(self.members):
+            for m in members:
                 completed, status = m.engine.advance(nsteps)
                 m.step += completed
                 if status != base.OK:
-                    failed, who = m.step + 1, f"ensemble member {index}"
+                    failed, who = m.step + 1, f"ensemble member {self.members.index(m)}"
                     break
                 m.engine.pull(m.state, m.forces, m.torques)
             else:
                 return
-        for (snap, step), m in zip(good, self.members):
+        for (snap, step), m in zip(good, members):
             if snap is not None:
                 m.engine.restore(snap)
             m.step = step

@@ -38,7 +38,7 @@ from ..simulation import Simulation
 from ..state import State
 from . import rundir
 
-__all__ = ["RunExistsError", "start_run", "resume_run", "analyze_run", "measure", "build_simulation"]
+__all__ = ["RunExistsError", "start_run", "resume_run", "run_ensemble", "analyze_run", "measure", "build_simulation"]
 
 ENERGY_COLUMNS = ["kinetic_translational", "kinetic_rotational", "elastic", "adhesive", "dissipated_normal",
                   "dissipated_sliding", "dissipated_rolling", "dissipated_twisting", "total_energy"]
@@ -70,10 +70,10 @@ def build_simulation(config: dict, body: State | None = None) -> Simulation:
     positions[:, 2] += config["impact"]["gap"] * radius + radius - float(np.min(body.positions[:, 2]))
     body = State(positions, body.radii, body.box, densities=body.densities, ids=body.ids)
     wall = grain_wall(body.box, config["impact"]["wall_lattice"], material=material)
-    threads = config["run"]["threads"] or None
     run = config["run"]
-    sim = Simulation(body, material, run["dt"], wall=wall, skin=run["skin"] * material.radius, threads=threads,
-                     friction=run["friction"], lever_arm=run["lever_arm"])
+    threads = (run["threads"] or None) if run["backend"] == "cpu" else None
+    sim = Simulation(body, material, run["dt"], wall=wall, backend=run["backend"], skin=run["skin"] * material.radius,
+                     threads=threads, friction=run["friction"], lever_arm=run["lever_arm"])
     sim.launch((0.0, 0.0, -config["impact"]["velocity"]))
     return sim
 
@@ -131,7 +131,8 @@ def _provenance(config: dict, sim: Simulation) -> dict:
 
     return {"adem_version": __version__, "git_commit": _git_commit(), "numba_version": numba.__version__,
             "numpy_version": np.__version__, "python": sys.version.split()[0], "platform": platform.platform(),
-            "host": platform.node(), "threads": sim.threads, "threading_layer": os.environ.get("NUMBA_THREADING_LAYER"),
+            "host": platform.node(), "backend": sim.backend, "threads": sim.threads,
+            "threading_layer": os.environ.get("NUMBA_THREADING_LAYER"),
             "seed": config["aggregate"]["seed"], "n_grains": len(sim.state),
             "started": datetime.datetime.now().isoformat(timespec="seconds")}
 
@@ -158,8 +159,8 @@ def _latest_checkpoint(run_dir: str) -> Simulation:
     raise FileNotFoundError(f"{run_dir}: no usable checkpoint to resume from")
 
 
-def start_run(config_path: str, run_dir: str, force: bool = False, progress: bool = True) -> dict:
-    """Set up a new run folder from a configuration file and run it to the end."""
+def _new_run(config_path: str, run_dir: str, force: bool) -> tuple[Simulation, dict]:
+    """A new run folder from a configuration file: its simulation at t = 0 and config."""
     config = load_config(config_path)
     if os.path.isdir(run_dir) and os.listdir(run_dir):
         if not force:
@@ -171,74 +172,147 @@ def start_run(config_path: str, run_dir: str, force: bool = False, progress: boo
     sim = build_simulation(config)
     rundir.write_json(os.path.join(run_dir, "provenance.json"), _provenance(config, sim))
     _log(run_dir, f"{int(np.sum(~sim.state.immobile))} mobile + {int(np.sum(sim.state.immobile))} wall grains")
+    return sim, config
+
+
+def start_run(config_path: str, run_dir: str, force: bool = False, progress: bool = True) -> dict:
+    """Set up a new run folder from a configuration file and run it to the end."""
+    sim, config = _new_run(config_path, run_dir, force)
     return _execute(run_dir, sim, config, progress, fresh=True)
 
 
-def resume_run(run_dir: str, progress: bool = True) -> dict:
-    """Continue a run from its newest usable checkpoint (bitwise as if never stopped)."""
+def _interrupted_run(run_dir: str) -> tuple[Simulation, dict] | None:
+    """The simulation of an interrupted run at its newest usable checkpoint, with the run
+    folder cut back to that step; None if the run had already finished."""
     config = load_config(os.path.join(run_dir, "config.toml"))
     status_path = os.path.join(run_dir, "status.json")
     if os.path.exists(status_path) and rundir.read_json(status_path).get("state") in ("analysing", "finished"):
-        _log(run_dir, "resume: the run had already finished; re-analysing")
-        return _analyse_and_finish(run_dir)
+        return None
     sim = _latest_checkpoint(run_dir)
     _log(run_dir, f"resuming from step {sim.step}")
     rundir.truncate_timeseries(os.path.join(run_dir, "timeseries.csv"), sim.step)
     rundir.drop_frames_after(os.path.join(run_dir, "frames"), sim.step)
-    return _execute(run_dir, sim, config, progress, fresh=False)
+    return sim, config
+
+
+def resume_run(run_dir: str, progress: bool = True) -> dict:
+    """Continue a run from its newest usable checkpoint (bitwise as if never stopped)."""
+    resumed = _interrupted_run(run_dir)
+    if resumed is None:
+        _log(run_dir, "resume: the run had already finished; re-analysing")
+        return _analyse_and_finish(run_dir)
+    return _execute(run_dir, *resumed, progress, fresh=False)
+
+
+class _Run:
+    """One run folder's simulation with its observers attached: the time series, frames
+    and checkpoints, the stop condition and its step cap."""
+
+    def __init__(self, run_dir: str, sim: Simulation, config: dict, fresh: bool):
+        self.run_dir, self.sim, self.config = run_dir, sim, config
+        run = config["run"]
+        self.frames = os.path.join(run_dir, "frames")
+        self.e_impact = impact_energy(sim.state, config["impact"]["velocity"])
+        self.series = rundir.TimeSeries(os.path.join(run_dir, "timeseries.csv"), COLUMNS)
+        self.last: dict = {}
+        sim.attach(self.record, every=run["observe_every"])
+        sim.attach(lambda s: rundir.write_frame(self.frames, s.step, s.time, s.state), every=run["frame_every"])
+        sim.attach(lambda s: _save_checkpoint(run_dir, s), every=run["checkpoint_every"])
+        if fresh:
+            self.record(sim)
+            rundir.write_frame(self.frames, 0, 0.0, sim.state)
+            _save_checkpoint(run_dir, sim)
+        else:
+            self.last.update(observe(sim, config))
+        self.steps_left = max(0, int(math.ceil(run["max_time"] / sim.dt - 1e-9)) - sim.step)
+        self.until = (lambda s: is_settled(self.last, self.e_impact, config)) if run["stop_when_settled"] else None
+        self.status_path = os.path.join(run_dir, "status.json")
+        rundir.write_json(self.status_path, {"state": "running", "step": sim.step})
+        self.start_step = sim.step
+
+    def record(self, sim: Simulation) -> None:
+        self.last.update(observe(sim, self.config))
+        self.series.append(self.last)
+
+    def failed(self, exc: BaseException) -> None:
+        self.series.close()
+        _log(self.run_dir, f"stopped at step {self.sim.step}: {type(exc).__name__}: {exc}")
+        rundir.write_json(self.status_path, {"state": "failed", "step": self.sim.step, "error": str(exc)})
+
+    def conclude(self, wall_clock: float) -> dict:
+        """The final frame and state, the status, the analysis: the run's results."""
+        sim = self.sim
+        self.series.close()
+        steps_here = sim.step - self.start_step
+        rundir.write_frame(self.frames, sim.step, sim.time, sim.state)
+        sim.save(os.path.join(self.run_dir, "final.h5"))
+        settled = is_settled(observe(sim, self.config), self.e_impact, self.config)
+        status = {"state": "analysing", "step": sim.step, "time": sim.time, "settled": settled,
+                  "wall_clock_seconds": wall_clock,
+                  "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None}
+        rundir.write_json(self.status_path, status)
+        _log(self.run_dir, f"finished at step {sim.step} (t = {sim.time:.4e} s, settled: {settled})")
+        results = _analyse_and_finish(self.run_dir)
+        if results.get("kinetic_plateau"):
+            _log(self.run_dir, "WARNING: the kinetic energy stopped decaying at "
+                               f"{results['energy']['final_kinetic_fraction']:.3e} of the impact energy: the body "
+                               "does not come to rest (see model.md §3 on the explicit viscous friction, which "
+                               "run.friction = 'limited' avoids)")
+        return results
 
 
 def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh: bool) -> dict:
-    run = config["run"]
-    frames = os.path.join(run_dir, "frames")
-    e_impact = impact_energy(sim.state, config["impact"]["velocity"])
-    series = rundir.TimeSeries(os.path.join(run_dir, "timeseries.csv"), COLUMNS)
-    last: dict = {}
-
-    def record(s):
-        last.update(observe(s, config))
-        series.append(last)
-
-    sim.attach(record, every=run["observe_every"])
-    sim.attach(lambda s: rundir.write_frame(frames, s.step, s.time, s.state), every=run["frame_every"])
-    sim.attach(lambda s: _save_checkpoint(run_dir, s), every=run["checkpoint_every"])
-    if fresh:
-        record(sim)
-        rundir.write_frame(frames, 0, 0.0, sim.state)
-        _save_checkpoint(run_dir, sim)
-    else:
-        last.update(observe(sim, config))
-    total = int(math.ceil(run["max_time"] / sim.dt - 1e-9))
-    until = (lambda s: is_settled(last, e_impact, config)) if run["stop_when_settled"] else None
-    status_path = os.path.join(run_dir, "status.json")
-    rundir.write_json(status_path, {"state": "running", "step": sim.step})
+    run = _Run(run_dir, sim, config, fresh)
     t0 = time.perf_counter()
-    start_step = sim.step
     try:
-        sim.run(max_steps=max(0, total - sim.step), until=until, check_every=run["observe_every"],
+        sim.run(max_steps=run.steps_left, until=run.until, check_every=config["run"]["observe_every"],
                 progress=progress)
     except BaseException as exc:
-        _log(run_dir, f"stopped at step {sim.step}: {type(exc).__name__}: {exc}")
-        rundir.write_json(status_path, {"state": "failed", "step": sim.step, "error": str(exc)})
+        run.failed(exc)
         raise
-    finally:
-        series.close()
+    return run.conclude(time.perf_counter() - t0)
+
+
+def run_ensemble(points, progress: bool = False) -> dict:
+    """Run several run folders as one adem.Ensemble (on the GPU: one launch per kernel for
+    all): ``points`` are (config path, run folder) pairs; a folder holding an interrupted
+    run continues from its newest checkpoint, a finished one is re-analysed, any other
+    starts afresh.  Every run keeps its own folder, observers, checkpoints, stop condition
+    and results, as if run alone.  The points must share dt, skin, backend and
+    run.observe_every.  Returns {run folder: results}; an instability fails every run of
+    the ensemble (SimulationUnstable, raised)."""
+    from ..ensemble import Ensemble
+
+    runs, results = [], {}
+    for config_path, run_dir in points:
+        status_path = os.path.join(run_dir, "status.json")
+        state = rundir.read_json(status_path).get("state") if os.path.exists(status_path) else None
+        resumed = _interrupted_run(run_dir) if state in ("running", "analysing", "finished") and (
+            state != "running" or glob.glob(os.path.join(_checkpoint_dir(run_dir), "step_*.h5"))) else False
+        if resumed is None:
+            results[run_dir] = _analyse_and_finish(run_dir)
+            continue
+        sim, config = resumed if resumed else _new_run(config_path, run_dir, force=True)
+        runs.append(_Run(run_dir, sim, config, fresh=not resumed))
+    if not runs:
+        return results
+    every = {r.config["run"]["observe_every"] for r in runs}
+    if len(every) > 1:
+        raise ValueError(f"run.observe_every must be the same for an ensemble's runs, got {sorted(every)}")
+    by_sim = {id(r.sim): r for r in runs}
+    ensemble = Ensemble([r.sim for r in runs])
+    t0 = time.perf_counter()
+    try:
+        ensemble.run(max_steps=[r.steps_left for r in runs], check_every=every.pop(), progress=progress,
+                     until=lambda s: by_sim[id(s)].until is not None and by_sim[id(s)].until(s))
+    except BaseException as exc:
+        for r in runs:
+            r.failed(exc)
+        raise
+    ensemble.release()
     wall_clock = time.perf_counter() - t0
-    steps_here = sim.step - start_step
-    rundir.write_frame(frames, sim.step, sim.time, sim.state)
-    sim.save(os.path.join(run_dir, "final.h5"))
-    settled = is_settled(observe(sim, config), e_impact, config)
-    status = {"state": "analysing", "step": sim.step, "time": sim.time, "settled": settled,
-              "wall_clock_seconds": wall_clock,
-              "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None}
-    rundir.write_json(status_path, status)
-    _log(run_dir, f"finished at step {sim.step} (t = {sim.time:.4e} s, settled: {settled})")
-    results = _analyse_and_finish(run_dir)
-    if results.get("kinetic_plateau"):
-        _log(run_dir, "WARNING: the kinetic energy stopped decaying at "
-                      f"{results['energy']['final_kinetic_fraction']:.3e} of the impact energy: the body does not "
-                      "come to rest (see model.md §3 on the explicit viscous friction, which "
-                      "run.friction = 'limited' avoids)")
+    for r in runs:
+        results[r.run_dir] = r.conclude(wall_clock)
     return results
 
 

@@ -105,10 +105,12 @@ class Study:
     def columns(self) -> list[str]:
         return [COLUMNS.get(k, k) for k in self.axes]
 
-    def raw_config(self, point: Point, threads: int | None = None) -> dict:
+    def raw_config(self, point: Point, threads: int | None = None, backend: str | None = None) -> dict:
         raw = copy.deepcopy(self.base_raw)
         items = list(self.base_overrides.items()) + list(point.overrides)
-        if threads is not None:
+        if backend is not None:
+            items.append(("run.backend", backend))
+        if threads is not None and backend != "cuda":
             items.append(("run.threads", int(threads)))
         for dotted, value in items:
             section, key = dotted.split(".", 1)
@@ -118,9 +120,10 @@ class Study:
             table[key] = value
         return raw
 
-    def point_config(self, point: Point, threads: int | None = None) -> dict:
-        """The resolved run configuration of ``point`` (ConfigError naming the key if invalid)."""
-        raw = self.raw_config(point, threads)
+    def point_config(self, point: Point, threads: int | None = None, backend: str | None = None) -> dict:
+        """The resolved run configuration of ``point`` (ConfigError naming the key if invalid);
+        ``backend`` overrides run.backend."""
+        raw = self.raw_config(point, threads, backend)
         file = raw.get("aggregate", {}).get("file") if isinstance(raw.get("aggregate"), dict) else None
         if isinstance(file, str) and not os.path.isabs(file):
             from_study = dict(point.overrides).get("aggregate.file") is not None
@@ -291,10 +294,50 @@ def run_point(config_path: str, run_dir: str) -> dict:
     except Exception as exc:  # noqa: BLE001 - the study records every failure and goes on
         return {"state": "failed", "error": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - t0,
                 "host": os.uname().nodename, "pid": os.getpid()}
+    return _summary(results, time.perf_counter() - t0)
+
+
+def run_points(items) -> dict:
+    """Run several points as one ensemble (adem.experiments.impact.run_ensemble), a Dask
+    task like :func:`run_point`: ``items`` are (config path, run folder) pairs.  Returns
+    {run folder: summary as run_point's}; a failure fails every point of the ensemble."""
+    from .impact import run_ensemble
+
+    t0 = time.perf_counter()
+    try:
+        results = run_ensemble(items)
+    except Exception as exc:  # noqa: BLE001 - the study records every failure and goes on
+        return {run_dir: {"state": "failed", "error": f"{type(exc).__name__}: {exc}",
+                          "seconds": time.perf_counter() - t0, "host": os.uname().nodename, "pid": os.getpid()}
+                for _, run_dir in items}
+    return {run_dir: _summary(results[run_dir], time.perf_counter() - t0) for _, run_dir in items}
+
+
+def _summary(results: dict, seconds: float) -> dict:
     keep = ("n_grains", "filling_initial", "filling_final", "length_ratio", "held_together", "steps",
             "grain_steps_per_second")
-    return {"state": "finished", "seconds": time.perf_counter() - t0, "host": os.uname().nodename,
-            "pid": os.getpid(), **{k: results.get(k) for k in keep}}
+    return {"state": "finished", "seconds": seconds, "host": os.uname().nodename, "pid": os.getpid(),
+            **{k: results.get(k) for k in keep}}
+
+
+ENSEMBLE_GRAINS = 2_000_000  # grains packed into one ensemble with --backend cuda (enough to fill a GPU)
+
+
+def _ensembles(todo: list, ensemble_grains: int) -> list[list]:
+    """The points to run, packed in order into groups of about ``ensemble_grains`` grains
+    (estimated from each point's configuration) that share dt, skin and observe_every."""
+    groups: dict = {}
+    for item in todo:
+        config = load_config(item[1])
+        run, agg = config["run"], config["aggregate"]
+        key = (run["dt"], run["skin"], run["observe_every"])
+        grains = (agg["filling"] * agg["length"] * agg["width"] ** 2 / (4.0 / 3.0 * math.pi)
+                  if agg["file"] is None and agg["length"] else 1.0)
+        packs = groups.setdefault(key, [[]])
+        if packs[-1] and sum(g for _, g in packs[-1]) + grains > ensemble_grains:
+            packs.append([])
+        packs[-1].append((item, grains))
+    return [[item for item, _ in pack] for packs in groups.values() for pack in packs]
 
 
 # ----------------------------------------------------------------------------- the driver
@@ -319,13 +362,15 @@ def _status(run_dir: str) -> dict:
 
 
 def _config_mismatch(run_dir: str, config: dict) -> str | None:
-    """Where the run folder's configuration differs from the point's (run.threads aside)."""
+    """Where the run folder's configuration differs from the point's (run.threads and
+    run.backend aside: a checkpoint continues on any thread count and either backend)."""
     try:
         existing = load_config(os.path.join(run_dir, "config.toml"))
     except ConfigError:
         return None
     diffs = [f"{s}.{k}: {existing[s].get(k)!r} there, {v!r} now" for s, table in config.items()
-             for k, v in table.items() if (s, k) != ("run", "threads") and existing.get(s, {}).get(k) != v]
+             for k, v in table.items() if (s, k) not in (("run", "threads"), ("run", "backend"))
+             and existing.get(s, {}).get(k) != v]
     return "; ".join(diffs) or None
 
 
@@ -337,12 +382,21 @@ def default_layout(threads_per_worker: int | None = None, workers: int | None = 
     return (int(workers) if workers else max(1, cores // threads)), threads
 
 
-def _open_client(scheduler, workers, threads):
+def _open_client(scheduler, workers, threads, backend="cpu"):
     import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler), None
+    if backend == "cuda":  # one worker per GPU: dask-cuda's cluster where it is installed
+        try:
+            from dask_cuda import LocalCUDACluster
+        except ImportError:
+            cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   resources={RESOURCE: 1})
+        else:
+            cluster = LocalCUDACluster(threads_per_worker=1, dashboard_address=None, resources={RESOURCE: 1})
+        return Client(cluster), cluster
     env = {name: str(threads) for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
     with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=threads, processes=True,
@@ -351,19 +405,25 @@ def _open_client(scheduler, workers, threads):
 
 
 def run_study(study_path, out_dir, scheduler: str | None = None, workers: int | None = None,
-              threads_per_worker: int | None = None, retry_failed: bool = False, progress: bool = True) -> dict:
+              threads_per_worker: int | None = None, retry_failed: bool = False, progress: bool = True,
+              backend: str | None = None, ensemble_grains: int = ENSEMBLE_GRAINS) -> dict:
     """Run every unfinished point of a study on Dask, then collect the results.
 
     scheduler : address of a running Dask scheduler (``tcp://host:port``); None starts a
         ``LocalCluster(processes=True)`` of ``workers`` × ``threads_per_worker``.
     threads_per_worker : Numba threads of each run (``[run] threads``); default 1.
     retry_failed : rerun the points listed as failed (otherwise they are skipped).
+    backend : run.backend of every point (default: the configuration's).  With "cuda" the
+        points are packed into ensembles of about ``ensemble_grains`` grains, one Dask task
+        each, on one worker per GPU (dask-cuda's LocalCUDACluster where it is installed).
     Returns a summary: points, finished, failed (name → error), ran, skipped, and the paths
     of the collected outputs.
     """
     for name, value in (("workers", workers), ("threads_per_worker", threads_per_worker)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise StudyError(f"{name} must be a whole number >= 1, got {value!r}")
+    if backend not in (None, "cpu", "cuda"):
+        raise StudyError(f"backend must be 'cpu' or 'cuda', got {backend!r}")
     study = load_study(study_path)
     out_dir = os.path.abspath(os.fspath(out_dir))
     os.makedirs(out_dir, exist_ok=True)
@@ -373,10 +433,12 @@ def run_study(study_path, out_dir, scheduler: str | None = None, workers: int | 
                 fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise StudyError(f"{out_dir}: another adem study is running on this folder") from None
-        return _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_failed, progress)
+        return _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_failed, progress, backend,
+                           ensemble_grains)
 
 
-def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_failed, progress) -> dict:
+def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_failed, progress, backend,
+                ensemble_grains) -> dict:
     from tqdm import tqdm
 
     runs, points_dir = os.path.join(out_dir, "runs"), os.path.join(out_dir, "points")
@@ -413,7 +475,7 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
             log(f"skip {point.name} (failed earlier: {error}; --retry-failed reruns it)")
             continue
         try:
-            config = study.point_config(point, threads)
+            config = study.point_config(point, threads, backend)
         except ConfigError as exc:
             if failed_before:
                 log(f"retry {point.name}", echo=False)
@@ -444,7 +506,7 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
 
     ran = []
     if todo:
-        client, cluster = _open_client(scheduler, n_workers, threads)
+        client, cluster = _open_client(scheduler, n_workers, threads, backend or "cpu")
         try:
             if cluster is None and not client.scheduler_info()["workers"]:
                 log(f"waiting for a worker to join {scheduler}")
@@ -456,31 +518,44 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
             log(f"dask: {layout}; {threads} Numba thread(s) per run"
                 + ("" if use_resource else f"; workers without the {RESOURCE} resource run one point per thread"))
             futures = {}
-            for point, config_path, run_dir, verb in todo:
-                log(f"{verb} {point.name}", echo=False)
-                future = client.submit(run_point, config_path, run_dir, key=f"adem-{point.name}-{os.urandom(4).hex()}",
-                                       pure=False, retries=0, resources={RESOURCE: 1} if use_resource else None)
-                futures[future] = point
+            groups = _ensembles(todo, ensemble_grains) if backend == "cuda" else [[item] for item in todo]
+            for group in groups:
+                for point, _, _, verb in group:
+                    log(f"{verb} {point.name}" + (f" (ensemble of {len(group)})" if len(group) > 1 else ""),
+                        echo=False)
+                key = f"adem-{group[0][0].name}-{os.urandom(4).hex()}"
+                resources = {RESOURCE: 1} if use_resource else None
+                if backend == "cuda":
+                    future = client.submit(run_points, [(c, r) for _, c, r, _ in group], key=key, pure=False,
+                                           retries=0, resources=resources)
+                else:
+                    future = client.submit(run_point, group[0][1], group[0][2], key=key, pure=False, retries=0,
+                                           resources=resources)
+                futures[future] = group
             from dask.distributed import as_completed
 
-            bar = tqdm(total=len(futures), desc="study", unit="run", disable=not progress)
-            for future in as_completed(futures):
-                point = futures[future]
+            def outcomes(future, group):
                 try:
                     out = future.result()
                 except Exception as exc:  # noqa: BLE001 - e.g. the worker died (KilledWorker)
                     out = {"state": "failed", "error": f"{type(exc).__name__}: {exc}"}
-                bar.update(1)
-                if out["state"] == "finished":
-                    failures.pop(point.name, None)
-                    rundir.write_json(fail_path, failures)
-                    ran.append(point.name)
-                    log(f"finished {point.name} in {out['seconds']:.1f} s: N = {out['n_grains']}, ⟨φ⟩ "
-                        f"{out['filling_initial']:.4f} → {out['filling_final']:.4f}, Z/Z₀ = {out['length_ratio']:.4f}, "
-                        f"held together: {out['held_together']}")
-                else:
-                    fail(point.name, out["error"])
-                    log(f"failed {point.name}: {out['error']}")
+                for point, _, run_dir, _ in group:
+                    yield point, out[run_dir] if backend == "cuda" and run_dir in out else out
+
+            bar = tqdm(total=len(todo), desc="study", unit="run", disable=not progress)
+            for future in as_completed(futures):
+                for point, out in outcomes(future, futures[future]):
+                    bar.update(1)
+                    if out["state"] == "finished":
+                        failures.pop(point.name, None)
+                        rundir.write_json(fail_path, failures)
+                        ran.append(point.name)
+                        log(f"finished {point.name} in {out['seconds']:.1f} s: N = {out['n_grains']}, ⟨φ⟩ "
+                            f"{out['filling_initial']:.4f} → {out['filling_final']:.4f}, Z/Z₀ = {out['length_ratio']:.4f}, "
+                            f"held together: {out['held_together']}")
+                    else:
+                        fail(point.name, out["error"])
+                        log(f"failed {point.name}: {out['error']}")
             bar.close()
         finally:
             client.close()

@@ -53,6 +53,10 @@ def _friction(v):
     return None if v in ("limited", "explicit") else "'limited' or 'explicit'"
 
 
+def _backend(v):
+    return None if v in ("cpu", "cuda") else "'cpu' or 'cuda'"
+
+
 def _lever(v):
     return None if v in ("radius", "contact") else "'radius' or 'contact'"
 
@@ -102,7 +106,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "frame_every": Key(int, 20000, check=_positive, doc="steps between saved frames"),
         "checkpoint_every": Key(int, 500000, check=_positive, doc="steps between checkpoints"),
         "observe_every": Key(int, 1000, check=_positive, doc="steps between time-series rows"),
-        "threads": Key(int, 0, check=_non_negative, doc="Numba threads, 0 = all cores"),
+        "backend": Key(str, "cpu", check=_backend,
+                       doc="engine: 'cpu' (Numba kernels) or 'cuda' (one GPU, numba-cuda; an error where none is)"),
+        "threads": Key(int, 0, check=_non_negative, doc="Numba threads of the cpu backend, 0 = all cores"),
         "skin": Key((int, float), 0.1, check=_positive, doc="Verlet skin, in grain radii"),
         "friction": Key(str, "limited", check=_friction,
                         doc="viscous friction update: 'limited' (stable) or 'explicit' (model.md as written)"),

@@ -348,7 +348,7 @@ class CudaEngine(Engine):
         if self._reduced is None or self._reduced[0] != self._version:
             k.kinetic[k.launch_shape(self.n)](self.n, self._v, self._w, self._masses, self._inertia, self._part)
             out = cuda.device_array((len(self.bodies), k.N_PART))
-            k.reduce[(len(self.bodies), k.N_PART), k.REDUCE_THREADS](self._d_offsets, self._part, out)
+            k.reduce[len(self.bodies), k.REDUCE_THREADS](self._d_offsets, self._part, out)
             self._reduced = (self._version, out.copy_to_host())
         return self._reduced[1]
 

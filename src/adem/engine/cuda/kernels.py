@@ -240,25 +240,26 @@ def kinetic(n, v, w, masses, inertia, part):
 @cuda.jit
 def reduce(offsets, values, out):
     """out[b, r] = the sum over body b's grains of values[r] (row 10, the largest overlap:
-    the maximum), block (b, r) in a fixed tree order: the same bits at every call."""
+    the maximum), one block per body, in a fixed tree order: the same bits at every call."""
     b = cuda.blockIdx.x
-    r = cuda.blockIdx.y
     tid = cuda.threadIdx.x
     shared = cuda.shared.array(REDUCE_THREADS, dtype="float64")
-    is_max = r == 10
-    s = 0.0
-    for i in range(offsets[b] + tid, offsets[b + 1], REDUCE_THREADS):
-        s = max(s, values[r, i]) if is_max else s + values[r, i]
-    shared[tid] = s
-    cuda.syncthreads()
-    half = REDUCE_THREADS // 2
-    while half > 0:
-        if tid < half:
-            shared[tid] = max(shared[tid], shared[tid + half]) if is_max else shared[tid] + shared[tid + half]
+    for r in range(values.shape[0]):
+        is_max = r == 10
+        s = 0.0
+        for i in range(offsets[b] + tid, offsets[b + 1], REDUCE_THREADS):
+            s = max(s, values[r, i]) if is_max else s + values[r, i]
+        shared[tid] = s
         cuda.syncthreads()
-        half //= 2
-    if tid == 0:
-        out[b, r] = shared[0]
+        half = REDUCE_THREADS // 2
+        while half > 0:
+            if tid < half:
+                shared[tid] = max(shared[tid], shared[tid + half]) if is_max else shared[tid] + shared[tid + half]
+            cuda.syncthreads()
+            half //= 2
+        if tid == 0:
+            out[b, r] = shared[0]
+        cuda.syncthreads()
 
 
 # ---------------------------------------------------------------------- neighbour list
