@@ -1,0 +1,192 @@
+#!/usr/bin/env python
+"""Throughput of the CUDA backend on one GPU, and of the CPU backend on the same machine.
+
+    python benchmarks/bench_gpu.py --out results/gpu        # one GPU: ≤ 5 min, compilation included
+    NUMBA_ENABLE_CUDASIM=1 python benchmarks/bench_gpu.py --smoke --out /tmp/gpu   # the script itself, no GPU
+
+Prints a table and writes ``gpu.json``:
+- grain-steps/s of single bodies of ≈ 3e4, 3e5 and 3e6 grains: the reference slab of
+  bench_throughput.py (250R × 50R × 50R, φ 0.2, a square grain wall, 0.2 m/s), scaled in
+  width by tiling it 1 × 1, 3 × 3 and 10 × 10 times in x and y (3.3e4, 3.0e5, 3.3e6 grains;
+  the slab is periodic, so the copies join seamlessly), and of an ensemble of 32 × 3e4
+  (32 slabs of different seeds in one adem.Ensemble);
+- steps/s of the single 3e4-grain body (what sets the time of one full-size run);
+- the same 3e4 body on the CPU backend with 1, 2, 4, 8 and 16 threads;
+- a correctness line: 1000 steps of a 2000-grain body on the GPU against the CPU backend
+  (largest relative difference of positions, velocities, spins and energies; 1e-10 passes).
+Each timing runs a warm-up (compilation, first rebuilds), then steps sized to about
+``--seconds`` of wall-clock time; the GPU is synchronised by the engine's status read at
+the end of every batch and by handing the state back.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import adem  # noqa: E402
+from bench_throughput import DT, build_slab, log  # noqa: E402
+
+THREADS = (1, 2, 4, 8, 16)
+
+
+def tiled(state: adem.State, copies: int) -> adem.State:
+    """``state`` repeated copies × copies times across its periodic box (x, y)."""
+    box = state.box
+    parts = []
+    for i in range(copies):
+        for j in range(copies):
+            s = state.copy()
+            s.positions[:, 0] += i * box.lx
+            s.positions[:, 1] += j * box.ly
+            parts.append(s)
+    big = adem.Box(copies * box.lx, copies * box.ly)
+    return adem.State(np.concatenate([p.positions for p in parts]), np.concatenate([p.radii for p in parts]), big,
+                      velocities=np.concatenate([p.velocities for p in parts]),
+                      densities=np.concatenate([p.densities for p in parts]),
+                      immobile=np.concatenate([p.immobile for p in parts]))
+
+
+def _timed(run, n_grains: int, seconds: float, warmup: int, min_steps: int) -> dict:
+    """run(steps) after a warm-up, with steps sized from the warm-up's rate."""
+    t0 = time.perf_counter()
+    run(warmup)
+    t_warm = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run(warmup)
+    rate = warmup / max(time.perf_counter() - t0, 1e-9)
+    steps = max(min_steps, int(rate * seconds))
+    t0 = time.perf_counter()
+    run(steps)
+    wall = time.perf_counter() - t0
+    return {"grains": n_grains, "steps": steps, "seconds": wall, "warmup_seconds": t_warm,
+            "steps_per_s": steps / wall, "grain_steps_per_s": n_grains * steps / wall}
+
+
+def time_single(state: adem.State, backend: str, seconds: float, warmup: int, threads: int | None = None) -> dict:
+    kw = {"threads": threads} if backend == "cpu" else {}
+    t0 = time.perf_counter()
+    sim = adem.Simulation(state.copy(), dt=DT, backend=backend, **kw)
+    setup = time.perf_counter() - t0
+    out = _timed(lambda n: sim.run(n, check_every=10_000_000), len(sim.state), seconds, warmup, 2 * warmup)
+    out.update(backend=backend, threads=threads, setup_seconds=setup, rebuilds=sim.rebuilds)
+    return out
+
+
+def time_ensemble(states, seconds: float, warmup: int) -> dict:
+    t0 = time.perf_counter()
+    sims = [adem.Simulation(s.copy(), dt=DT, backend="cuda") for s in states]
+    ensemble = adem.Ensemble(sims)
+    setup = time.perf_counter() - t0
+    n = sum(len(s.state) for s in sims)
+    out = _timed(lambda k: ensemble.run(k, check_every=10_000_000), n, seconds, warmup, 2 * warmup)
+    out.update(backend="cuda", members=len(sims), setup_seconds=setup)
+    return out
+
+
+def correctness(state: adem.State, steps: int) -> dict:
+    """The largest relative differences between the backends after ``steps`` steps."""
+    gpu = adem.Simulation(state.copy(), dt=DT, backend="cuda")
+    cpu = adem.Simulation(state.copy(), dt=DT, backend="cpu")
+    gpu.run(steps)
+    cpu.run(steps)
+    worst = {}
+    for name in ("positions", "velocities", "angular_velocities"):
+        a, b = getattr(gpu.state, name), getattr(cpu.state, name)
+        worst[name] = float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+    og, oc = gpu.observables(), cpu.observables()
+    scale = max(abs(oc[k]) for k in ("kinetic", "elastic", "adhesive", "dissipated"))
+    for key in ("kinetic", "elastic", "adhesive", "dissipated_normal", "dissipated_sliding", "dissipated_rolling",
+                "dissipated_twisting"):
+        worst[key] = abs(og[key] - oc[key]) / scale
+    return {"grains": len(cpu.state), "steps": steps, "worst_relative": worst, "largest": max(worst.values()),
+            "passed": max(worst.values()) < 1e-10, "contacts_cpu": oc["contacts"], "contacts_gpu": og["contacts"],
+            "rebuilds": cpu.rebuilds}
+
+
+def device_info() -> dict:
+    from numba import cuda
+
+    info = {"simulator": bool(os.environ.get("NUMBA_ENABLE_CUDASIM") == "1")}
+    try:
+        dev = cuda.get_current_device()
+        info.update(name=str(dev.name.decode() if isinstance(dev.name, bytes) else dev.name),
+                    compute_capability=list(dev.compute_capability))
+    except Exception as exc:  # noqa: BLE001 - reported, not fatal
+        info["error"] = f"{type(exc).__name__}: {exc}"
+    return info
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default="results/gpu", help="folder for gpu.json")
+    p.add_argument("--seconds", type=float, default=4.0, help="wall-clock seconds per timed run (about)")
+    p.add_argument("--smoke", action="store_true",
+                   help="tiny bodies and few steps: checks the script (e.g. on the CUDA simulator)")
+    args = p.parse_args(argv)
+    adem.engine.engine_class("cuda")  # a clear error now if the backend cannot run here
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    if args.smoke:
+        width, length, copies, members, warmup, corr_steps = 8.0, 10.0, (1, 2), 2, 4, 20
+        threads = (1, 2)
+    else:
+        width, length, copies, members, warmup, corr_steps = 50.0, 250.0, (1, 3, 10), 32, 200, 1000
+        threads = tuple(t for t in THREADS if t <= os.cpu_count())
+    log(f"building the reference slab {width:g}R × {width:g}R × {length:g}R and {members} seeds ...")
+    base, info = build_slab(width=width, length=length, seed=1)
+    rows = {"single": [], "cpu": []}
+    for c in copies:
+        state = tiled(base, c)
+        log(f"cuda, single body of {len(state)} grains ({c} × {c} tiles)")
+        rows["single"].append(time_single(state, "cuda", args.seconds, warmup))
+        log(f"  {rows['single'][-1]['grain_steps_per_s']:.3e} grain-steps/s, "
+            f"{rows['single'][-1]['steps_per_s']:.3e} steps/s")
+    log(f"cuda, ensemble of {members} bodies")
+    bodies = [build_slab(width=width, length=length, seed=s)[0] for s in range(1, members + 1)]
+    rows["ensemble"] = time_ensemble(bodies, args.seconds, warmup)
+    log(f"  {rows['ensemble']['grain_steps_per_s']:.3e} grain-steps/s")
+    for t in threads:
+        log(f"cpu, {len(base)} grains, {t} threads")
+        rows["cpu"].append(time_single(base, "cpu", args.seconds, warmup, threads=t))
+        log(f"  {rows['cpu'][-1]['grain_steps_per_s']:.3e} grain-steps/s")
+    small, _ = build_slab(width=width / 2 if not args.smoke else width, length=length / 4 if not args.smoke
+                          else length, seed=7)
+    log(f"correctness: {corr_steps} steps of {len(small)} grains, cuda against cpu")
+    rows["correctness"] = correctness(small, corr_steps)
+    total = time.perf_counter() - t_start
+    result = {"device": device_info(), "host": platform.node(), "cpu_count": os.cpu_count(), "dt": DT,
+              "slab": info, "rows": rows, "seconds_total": total, "command": " ".join([sys.executable] + sys.argv)}
+    (out_dir / "gpu.json").write_text(json.dumps(result, indent=2, default=str))
+
+    print(f"\n{'what':<34}{'grains':>10}{'steps/s':>12}{'grain-steps/s':>16}")
+    for r in rows["single"]:
+        print(f"{'cuda, single body':<34}{r['grains']:>10}{r['steps_per_s']:>12.4g}{r['grain_steps_per_s']:>16.4g}")
+    e = rows["ensemble"]
+    label = f"cuda, ensemble of {e['members']}"
+    print(f"{label:<34}{e['grains']:>10}{e['steps_per_s']:>12.4g}{e['grain_steps_per_s']:>16.4g}")
+    for r in rows["cpu"]:
+        label = f"cpu, {r['threads']} threads"
+        print(f"{label:<34}{r['grains']:>10}{r['steps_per_s']:>12.4g}{r['grain_steps_per_s']:>16.4g}")
+    c = rows["correctness"]
+    print(f"correctness: {c['steps']} steps of {c['grains']} grains, largest relative difference "
+          f"{c['largest']:.2e} -> {'PASS' if c['passed'] else 'FAIL'} (1e-10)")
+    first = rows["single"][0]
+    print(f"one full-size run (4e7 steps) at {first['steps_per_s']:.4g} steps/s: "
+          f"{4e7 / first['steps_per_s'] / 60:.1f} min; total {total:.0f} s; wrote {out_dir / 'gpu.json'}")
+    return 0 if c["passed"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
