@@ -163,3 +163,19 @@ def test_instability_on_the_cuda_backend_restores_the_last_good_state():
     np.testing.assert_array_equal(runs[0][2], runs[1][2])
     assert SILICA.radius == R
 
+
+
+def test_run_configuration_with_backend_cuda_and_no_gpu_fails_naming_the_key(tmp_path, monkeypatch, capsys):
+    from numba import cuda
+
+    from adem import cli
+    from helpers import TINY_RUN_TOML
+
+    config = tmp_path / "run.toml"
+    config.write_text(TINY_RUN_TOML.format(max_time=1e-9, frame_every=10, checkpoint_every=10) + 'backend = "cuda"\n')
+    monkeypatch.setattr(cuda, "is_available", lambda: False)
+    assert cli.main(["run", str(config), "--out", str(tmp_path / "run"), "--quiet"]) == 2
+    assert "[run] backend" in capsys.readouterr().err
+    config.write_text(TINY_RUN_TOML.format(max_time=1e-9, frame_every=10, checkpoint_every=10) + 'backend = "gpu"\n')
+    assert cli.main(["run", str(config), "--out", str(tmp_path / "run2"), "--quiet"]) == 2
+    assert "run.backend" in capsys.readouterr().err

@@ -13,6 +13,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..geometry import nearest_image
+
+_nearest_image = njit(cache=True, inline="always")(nearest_image)
+
 
 @njit(cache=True, parallel=True)
 def wrap_positions(x, images, lx, ly):
@@ -119,20 +123,8 @@ def _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items, 
                     j = items[k]
                     if j <= i or (immobile[i] and immobile[j]):
                         continue
-                    dx = x[j, 0] - x[i, 0]
-                    dy = x[j, 1] - x[i, 1]
-                    sx = 0
-                    sy = 0
-                    if dx > 0.5 * lx:
-                        sx = -1
-                    elif dx < -0.5 * lx:
-                        sx = 1
-                    if dy > 0.5 * ly:
-                        sy = -1
-                    elif dy < -0.5 * ly:
-                        sy = 1
-                    dx += sx * lx
-                    dy += sy * ly
+                    sx, dx = _nearest_image(x[j, 0] - x[i, 0], lx)
+                    sy, dy = _nearest_image(x[j, 1] - x[i, 1], ly)
                     ddz = x[j, 2] - x[i, 2]
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + ddz * ddz < cut * cut:

@@ -32,6 +32,7 @@ from numba import config, cuda
 
 from ...model import contact
 from ..base import NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
+from ..geometry import nearest_image
 
 # Numba's CUDA simulator runs every thread of a block as a Python thread: small blocks there
 SIMULATOR = bool(config.ENABLE_CUDASIM)
@@ -58,6 +59,7 @@ def _device_law() -> dict:
 
 
 law = _device_law()
+_nearest_image = cuda.jit(device=True)(nearest_image)
 _pair = law["pair_interaction"]
 _closing = law["closing_power"]
 
@@ -375,20 +377,8 @@ def neighbours(n, x, radius, immobile, body, box, grid, fgrid, start, items, ski
                     j = items[a]
                     if j == i or (immobile[i] != 0 and immobile[j] != 0):
                         continue
-                    dx = x[0, j] - x[0, i]
-                    dy = x[1, j] - x[1, i]
-                    sx = 0
-                    sy = 0
-                    if dx > 0.5 * lx:
-                        sx = -1
-                    elif dx < -0.5 * lx:
-                        sx = 1
-                    if dy > 0.5 * ly:
-                        sy = -1
-                    elif dy < -0.5 * ly:
-                        sy = 1
-                    dx += sx * lx
-                    dy += sy * ly
+                    sx, dx = _nearest_image(x[0, j] - x[0, i], lx)
+                    sy, dy = _nearest_image(x[1, j] - x[1, i], ly)
                     ddz = x[2, j] - x[2, i]
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + ddz * ddz < cut * cut:
