@@ -48,20 +48,20 @@ def _cmd_build(args) -> None:
 
 
 def _cmd_run(args) -> None:
-    from .experiments.impact import start_run
+    from .experiments.runs import start_run
 
     results = start_run(args.config, args.out, force=args.force, progress=not args.quiet)
     _summary(args.out, results)
 
 
 def _cmd_resume(args) -> None:
-    from .experiments.impact import resume_run
+    from .experiments.runs import resume_run
 
     _summary(args.dir, resume_run(args.dir, progress=not args.quiet))
 
 
 def _cmd_analyze(args) -> None:
-    from .experiments.impact import analyze_run
+    from .experiments.runs import analyze_run
 
     _summary(args.dir, analyze_run(args.dir, plots=not args.no_plots))
 
@@ -150,7 +150,7 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--force", action="store_true", help="replace an existing output file")
     b.set_defaults(func=_cmd_build)
 
-    r = sub.add_parser("run", help="run a wall-impact experiment from a TOML configuration")
+    r = sub.add_parser("run", help="run an experiment (wall impact, or a collision of two bodies) from a TOML configuration")
     r.add_argument("config")
     r.add_argument("--out", required=True, help="run folder (must not exist or be empty, unless --force)")
     r.add_argument("--force", action="store_true", help="replace an existing run folder")

@@ -13,12 +13,12 @@ from . import analysis  # noqa: E402
 from .experiments import rundir  # noqa: E402
 from .io.config import load_config  # noqa: E402
 
-__all__ = ["plot_run"]
+__all__ = ["plot_run", "save", "pick"]
 
 UM = 1e6  # metres → micrometres on the axes
 
 
-def _save(fig, directory: str, name: str) -> list[str]:
+def save(fig, directory: str, name: str) -> list[str]:
     os.makedirs(directory, exist_ok=True)
     out = []
     for ext in ("png", "pdf"):
@@ -144,27 +144,17 @@ def energy_budget(series: dict):
     return fig
 
 
-def _pick(paths: list, n: int) -> list:
+def pick(paths: list, n: int) -> list:
     if len(paths) <= n:
         return paths
     return [paths[int(round(k))] for k in np.linspace(0, len(paths) - 1, n)]
 
 
 def plot_run(run_dir: str) -> list[str]:
-    """Draw every figure of a run folder into ``run_dir/plots``; returns the files written."""
+    """Draw every figure of a run folder into ``run_dir/plots`` (the figures of its
+    scenario, adem.experiments.runs); returns the files written."""
+    from .experiments.runs import scenario
+
     config = load_config(os.path.join(run_dir, "config.toml"))
     results = rundir.read_json(os.path.join(run_dir, "results.json"))
-    paths = rundir.frame_paths(os.path.join(run_dir, "frames"))
-    out_dir = os.path.join(run_dir, "plots")
-    radius = config["material"]["radius"]
-    v_impact = -config["impact"]["velocity"]
-    written = _save(filling_profiles(results, radius), out_dir, "filling_profile")
-    frames = [rundir.read_frame(p) for p in _pick(paths, 8)]
-    written += _save(velocity_profiles(frames, config["analysis"]["slice_thickness"] * radius, v_impact),
-                     out_dir, "velocity_profiles")
-    written += _save(wave(results), out_dir, "wave")
-    written += _save(snapshots([rundir.read_frame(p) for p in _pick(paths, 4)], v_impact), out_dir, "snapshots")
-    ts = os.path.join(run_dir, "timeseries.csv")
-    if os.path.exists(ts):
-        written += _save(energy_budget(rundir.read_timeseries(ts)), out_dir, "energy")
-    return written
+    return scenario(config).plot(run_dir, config, results)

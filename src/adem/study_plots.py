@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 from .experiments import rundir  # noqa: E402
 from .experiments.study import _fit_groups, _number  # noqa: E402
-from .plots import _save, wave_speed_profile  # noqa: E402
+from .plots import save as _save, wave_speed_profile  # noqa: E402
 
 __all__ = ["plot_study", "write_report"]
 

@@ -1,53 +1,47 @@
-"""The wall-impact experiment of model.md §5–6, driven by a run folder.
+"""The wall-impact scenario of model.md §5–6 (``[scenario] kind = "impact"``, the default).
 
 A porous slab (built, or read from ``aggregate.file``) is placed with its lowest grain
 ``impact.gap`` radii above a monolayer of immobile wall grains whose tops are at z = 0,
 launched at −v ẑ, and run until the compaction wave has passed the whole body and the body
-has come to rest (or ``run.max_time``).  Everything goes to the run folder:
+has come to rest (or ``run.max_time``).  The run folder (config, provenance, log, time
+series, frames, checkpoints, final.h5, status, results.json, plots) is that of
+:mod:`adem.experiments.runs`; this module says what is built, observed and measured:
 
-    config.toml        the resolved configuration (every parameter, defaults included)
-    provenance.json    versions, git commit, threads, seed, host, start time
-    log.txt            what happened, with times
-    timeseries.csv     every ``observe_every`` steps: energies by channel [J], wall force [N],
-                       contacts, maximum overlap [m], wave-front position [m]
-    frames/            every ``frame_every`` steps: positions, velocities, angular velocities
-    checkpoints/       every ``checkpoint_every`` steps: the complete simulation state
-    final.h5           the final simulation state (adem.Simulation.load reads it)
-    status.json        running / finished, steps, wall-clock time, throughput
-    results.json       the measurements (see :func:`measure`)
-    plots/             PNG and PDF figures (adem.plots)
+    timeseries.csv     energies by channel [J], wall force [N], contacts, maximum overlap [m],
+                       wave-front position [m], top of the body [m], whether the wave has passed
+    results.json       the measurements of :func:`measure`, then ``settled`` (the stop
+                       condition held at the end), ``simulated_time``, ``steps``,
+                       ``grain_steps_per_second``
+
+``start_run``, ``resume_run``, ``analyze_run``, ``run_ensemble`` and ``RunExistsError``
+are those of :mod:`adem.experiments.runs` (any scenario), importable from here as before.
 """
 from __future__ import annotations
 
-import datetime
-import glob
 import math
 import os
-import platform
-import shutil
-import subprocess
-import sys
-import time
 
 import numpy as np
 
-from .. import __version__, analysis
+from .. import analysis
 from ..build import grain_wall, load_body, porous_cuboid
-from ..io.config import dump_toml, load_config, material_from_config
+from ..io.config import material_from_config
 from ..simulation import Simulation
 from ..state import State
 from . import rundir
+from .runs import RunExistsError, _Run, analyze_run, resume_run, run_ensemble, start_run  # noqa: F401
 
-__all__ = ["RunExistsError", "start_run", "resume_run", "run_ensemble", "analyze_run", "measure", "build_simulation"]
+__all__ = ["RunExistsError", "start_run", "resume_run", "run_ensemble", "analyze_run", "measure", "build_simulation",
+           "observe", "Stopper", "plot"]
+
+KIND = "impact"
+BUILDS = "body and the wall"
+DONE_KEY = "settled"
 
 ENERGY_COLUMNS = ["kinetic_translational", "kinetic_rotational", "elastic", "adhesive", "dissipated_normal",
                   "dissipated_sliding", "dissipated_rolling", "dissipated_twisting", "total_energy"]
 COLUMNS = ["step", "time", *ENERGY_COLUMNS, "contacts", "max_overlap", "wall_force_z", "wave_front",
            "top", "wave_passed"]
-
-
-class RunExistsError(FileExistsError):
-    """The run folder exists and holds files; pass force=True (--force) to replace it."""
 
 
 # ----------------------------------------------------------------------------- set-up
@@ -110,210 +104,36 @@ def is_settled(row: dict, e_impact: float, config: dict) -> bool:
     return bool(row["wave_passed"]) and kinetic < config["run"]["settle_energy_fraction"] * e_impact
 
 
-# ----------------------------------------------------------------------------- run folder
-def _log(run_dir: str, message: str) -> None:
-    stamp = datetime.datetime.now().isoformat(timespec="seconds")
-    with open(os.path.join(run_dir, "log.txt"), "a") as fh:
-        fh.write(f"{stamp} {message}\n")
+class Stopper:
+    """The stop condition of the impact: :func:`is_settled` on the newest row."""
+
+    def __init__(self, initial: State, config: dict, series: dict):
+        self.config = config
+        self.e_impact = impact_energy(initial, config["impact"]["velocity"])
+
+    def record(self, row: dict) -> None:
+        pass
+
+    def done(self, row: dict) -> bool:
+        return is_settled(row, self.e_impact, self.config)
 
 
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
-                             capture_output=True, text=True, timeout=5)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
+def estimated_grains(config: dict) -> float:
+    """About how many grains the body will have (for packing ensembles): φ L W² / (4/3 π)
+    for a built slab, 1 for a body read from a file."""
+    agg = config["aggregate"]
+    if agg["file"] is not None or not agg["length"]:
+        return 1.0
+    return agg["filling"] * agg["length"] * agg["width"] ** 2 / (4.0 / 3.0 * math.pi)
 
 
-def _provenance(config: dict, sim: Simulation) -> dict:
-    import numba
-
-    return {"adem_version": __version__, "git_commit": _git_commit(), "numba_version": numba.__version__,
-            "numpy_version": np.__version__, "python": sys.version.split()[0], "platform": platform.platform(),
-            "host": platform.node(), "backend": sim.backend, "threads": sim.threads,
-            "threading_layer": os.environ.get("NUMBA_THREADING_LAYER"),
-            "seed": config["aggregate"]["seed"], "n_grains": len(sim.state),
-            "started": datetime.datetime.now().isoformat(timespec="seconds")}
+def seed(config: dict) -> int:
+    """The builder seed (provenance)."""
+    return config["aggregate"]["seed"]
 
 
-def _checkpoint_dir(run_dir: str) -> str:
-    return os.path.join(run_dir, "checkpoints")
-
-
-def _save_checkpoint(run_dir: str, sim: Simulation, keep: int = 2) -> None:
-    directory = _checkpoint_dir(run_dir)
-    os.makedirs(directory, exist_ok=True)
-    sim.save(os.path.join(directory, f"step_{sim.step:012d}.h5"))
-    for old in sorted(glob.glob(os.path.join(directory, "step_*.h5")))[:-keep]:
-        os.remove(old)
-
-
-def _latest_checkpoint(run_dir: str) -> Simulation:
-    """The newest checkpoint that loads; a truncated or corrupt one is skipped (and logged)."""
-    for path in sorted(glob.glob(os.path.join(_checkpoint_dir(run_dir), "step_*.h5")), reverse=True):
-        try:
-            return Simulation.load(path)
-        except (ValueError, OSError, KeyError) as exc:
-            _log(run_dir, f"checkpoint {os.path.basename(path)} unusable ({exc}); trying the previous one")
-    raise FileNotFoundError(f"{run_dir}: no usable checkpoint to resume from")
-
-
-def _new_run(config_path: str, run_dir: str, force: bool) -> tuple[Simulation, dict]:
-    """A new run folder from a configuration file: its simulation at t = 0 and config."""
-    config = load_config(config_path)
-    if os.path.isdir(run_dir) and os.listdir(run_dir):
-        if not force:
-            raise RunExistsError(f"{run_dir} exists and is not empty; use --force to replace it")
-        shutil.rmtree(run_dir)
-    os.makedirs(run_dir, exist_ok=True)
-    rundir.atomic_write_text(os.path.join(run_dir, "config.toml"), dump_toml(config))
-    _log(run_dir, f"building the body and the wall ({config_path})")
-    sim = build_simulation(config)
-    rundir.write_json(os.path.join(run_dir, "provenance.json"), _provenance(config, sim))
-    _log(run_dir, f"{int(np.sum(~sim.state.immobile))} mobile + {int(np.sum(sim.state.immobile))} wall grains")
-    return sim, config
-
-
-def start_run(config_path: str, run_dir: str, force: bool = False, progress: bool = True) -> dict:
-    """Set up a new run folder from a configuration file and run it to the end."""
-    sim, config = _new_run(config_path, run_dir, force)
-    return _execute(run_dir, sim, config, progress, fresh=True)
-
-
-def _interrupted_run(run_dir: str) -> tuple[Simulation, dict] | None:
-    """The simulation of an interrupted run at its newest usable checkpoint, with the run
-    folder cut back to that step; None if the run had already finished."""
-    config = load_config(os.path.join(run_dir, "config.toml"))
-    status_path = os.path.join(run_dir, "status.json")
-    if os.path.exists(status_path) and rundir.read_json(status_path).get("state") in ("analysing", "finished"):
-        return None
-    sim = _latest_checkpoint(run_dir)
-    _log(run_dir, f"resuming from step {sim.step}")
-    rundir.truncate_timeseries(os.path.join(run_dir, "timeseries.csv"), sim.step)
-    rundir.drop_frames_after(os.path.join(run_dir, "frames"), sim.step)
-    return sim, config
-
-
-def resume_run(run_dir: str, progress: bool = True) -> dict:
-    """Continue a run from its newest usable checkpoint (bitwise as if never stopped)."""
-    resumed = _interrupted_run(run_dir)
-    if resumed is None:
-        _log(run_dir, "resume: the run had already finished; re-analysing")
-        return _analyse_and_finish(run_dir)
-    return _execute(run_dir, *resumed, progress, fresh=False)
-
-
-class _Run:
-    """One run folder's simulation with its observers attached: the time series, frames
-    and checkpoints, the stop condition and its step cap."""
-
-    def __init__(self, run_dir: str, sim: Simulation, config: dict, fresh: bool):
-        self.run_dir, self.sim, self.config = run_dir, sim, config
-        run = config["run"]
-        self.frames = os.path.join(run_dir, "frames")
-        self.e_impact = impact_energy(sim.state, config["impact"]["velocity"])
-        self.series = rundir.TimeSeries(os.path.join(run_dir, "timeseries.csv"), COLUMNS)
-        self.last: dict = {}
-        sim.attach(self.record, every=run["observe_every"])
-        sim.attach(lambda s: rundir.write_frame(self.frames, s.step, s.time, s.state), every=run["frame_every"])
-        sim.attach(lambda s: _save_checkpoint(run_dir, s), every=run["checkpoint_every"])
-        if fresh:
-            self.record(sim)
-            rundir.write_frame(self.frames, 0, 0.0, sim.state)
-            _save_checkpoint(run_dir, sim)
-        else:
-            self.last.update(observe(sim, config))
-        self.steps_left = max(0, int(math.ceil(run["max_time"] / sim.dt - 1e-9)) - sim.step)
-        self.until = (lambda s: is_settled(self.last, self.e_impact, config)) if run["stop_when_settled"] else None
-        self.status_path = os.path.join(run_dir, "status.json")
-        rundir.write_json(self.status_path, {"state": "running", "step": sim.step})
-        self.start_step = sim.step
-
-    def record(self, sim: Simulation) -> None:
-        self.last.update(observe(sim, self.config))
-        self.series.append(self.last)
-
-    def failed(self, exc: BaseException) -> None:
-        self.series.close()
-        _log(self.run_dir, f"stopped at step {self.sim.step}: {type(exc).__name__}: {exc}")
-        rundir.write_json(self.status_path, {"state": "failed", "step": self.sim.step, "error": str(exc)})
-
-    def conclude(self, wall_clock: float) -> dict:
-        """The final frame and state, the status, the analysis: the run's results."""
-        sim = self.sim
-        self.series.close()
-        steps_here = sim.step - self.start_step
-        rundir.write_frame(self.frames, sim.step, sim.time, sim.state)
-        sim.save(os.path.join(self.run_dir, "final.h5"))
-        settled = is_settled(observe(sim, self.config), self.e_impact, self.config)
-        status = {"state": "analysing", "step": sim.step, "time": sim.time, "settled": settled,
-                  "wall_clock_seconds": wall_clock,
-                  "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None}
-        rundir.write_json(self.status_path, status)
-        _log(self.run_dir, f"finished at step {sim.step} (t = {sim.time:.4e} s, settled: {settled})")
-        results = _analyse_and_finish(self.run_dir)
-        if results.get("kinetic_plateau"):
-            _log(self.run_dir, "WARNING: the kinetic energy stopped decaying at "
-                               f"{results['energy']['final_kinetic_fraction']:.3e} of the impact energy: the body "
-                               "does not come to rest (see model.md §3 on the explicit viscous friction, which "
-                               "run.friction = 'limited' avoids)")
-        return results
-
-
-def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh: bool) -> dict:
-    run = _Run(run_dir, sim, config, fresh)
-    t0 = time.perf_counter()
-    try:
-        sim.run(max_steps=run.steps_left, until=run.until, check_every=config["run"]["observe_every"],
-                progress=progress)
-    except BaseException as exc:
-        run.failed(exc)
-        raise
-    return run.conclude(time.perf_counter() - t0)
-
-
-def run_ensemble(points, progress: bool = False) -> dict:
-    """Run several run folders as one adem.Ensemble (on the GPU: one launch per kernel for
-    all): ``points`` are (config path, run folder) pairs; a folder holding an interrupted
-    run continues from its newest checkpoint, a finished one is re-analysed, any other
-    starts afresh.  Every run keeps its own folder, observers, checkpoints, stop condition
-    and results, as if run alone.  The points must share dt, skin, backend and
-    run.observe_every.  Returns {run folder: results}; an instability fails every run of
-    the ensemble (SimulationUnstable, raised)."""
-    from ..ensemble import Ensemble
-
-    runs, results = [], {}
-    for config_path, run_dir in points:
-        status_path = os.path.join(run_dir, "status.json")
-        state = rundir.read_json(status_path).get("state") if os.path.exists(status_path) else None
-        resumed = _interrupted_run(run_dir) if state in ("running", "analysing", "finished") and (
-            state != "running" or glob.glob(os.path.join(_checkpoint_dir(run_dir), "step_*.h5"))) else False
-        if resumed is None:
-            results[run_dir] = _analyse_and_finish(run_dir)
-            continue
-        sim, config = resumed if resumed else _new_run(config_path, run_dir, force=True)
-        runs.append(_Run(run_dir, sim, config, fresh=not resumed))
-    if not runs:
-        return results
-    every = {r.config["run"]["observe_every"] for r in runs}
-    if len(every) > 1:
-        raise ValueError(f"run.observe_every must be the same for an ensemble's runs, got {sorted(every)}")
-    by_sim = {id(r.sim): r for r in runs}
-    ensemble = Ensemble([r.sim for r in runs])
-    t0 = time.perf_counter()
-    try:
-        ensemble.run(max_steps=[r.steps_left for r in runs], check_every=every.pop(), progress=progress,
-                     until=lambda s: by_sim[id(s)].until is not None and by_sim[id(s)].until(s))
-    except BaseException as exc:
-        for r in runs:
-            r.failed(exc)
-        raise
-    ensemble.release()
-    wall_clock = time.perf_counter() - t0
-    for r in runs:
-        results[r.run_dir] = r.conclude(wall_clock)
-    return results
+def describe(sim: Simulation) -> str:
+    return f"{int(np.sum(~sim.state.immobile))} mobile + {int(np.sum(sim.state.immobile))} wall grains"
 
 
 # ----------------------------------------------------------------------------- analysis
@@ -386,34 +206,33 @@ def measure(initial: State, final: State, series: dict, config: dict) -> dict:
     return out
 
 
-def _analyse_and_finish(run_dir: str) -> dict:
-    """Analyse a run whose simulation has ended, then mark it "finished": a run counts as
-    finished only once its results.json is written."""
-    results = analyze_run(run_dir)
-    status_path = os.path.join(run_dir, "status.json")
-    rundir.write_json(status_path, {**rundir.read_json(status_path), "state": "finished"})
-    return results
+def warnings(results: dict) -> list[str]:
+    """The kinetic-plateau warning (model.md §3 on the explicit viscous friction)."""
+    if not results.get("kinetic_plateau"):
+        return []
+    return ["the kinetic energy stopped decaying at "
+            f"{results['energy']['final_kinetic_fraction']:.3e} of the impact energy: the body "
+            "does not come to rest (see model.md §3 on the explicit viscous friction, which "
+            "run.friction = 'limited' avoids)"]
 
 
-def analyze_run(run_dir: str, plots: bool = True) -> dict:
-    """Recompute every measurement from the saved frames and time series; write
-    results.json (and the plots)."""
-    config = load_config(os.path.join(run_dir, "config.toml"))
+def plot(run_dir: str, config: dict, results: dict) -> list[str]:
+    """The impact's figures in ``run_dir/plots``: filling and velocity profiles, the wave,
+    side-view snapshots, the energy budget."""
+    from .. import plots
+
     paths = rundir.frame_paths(os.path.join(run_dir, "frames"))
-    if not paths:
-        raise FileNotFoundError(f"{run_dir}: no frames to analyse")
-    _, _, initial = rundir.read_frame(paths[0])
-    final_step, final_time, final = rundir.read_frame(paths[-1])
-    ts_path = os.path.join(run_dir, "timeseries.csv")
-    series = rundir.read_timeseries(ts_path) if os.path.exists(ts_path) else {}
-    results = measure(initial, final, series, config)
-    status_path = os.path.join(run_dir, "status.json")
-    status = rundir.read_json(status_path) if os.path.exists(status_path) else {}
-    results.update(settled=bool(status.get("settled", False)), simulated_time=final_time, steps=final_step,
-                   grain_steps_per_second=status.get("grain_steps_per_second"))
-    rundir.write_json(os.path.join(run_dir, "results.json"), results)
-    if plots:
-        from .. import plots as _plots
-
-        _plots.plot_run(run_dir)
-    return results
+    out_dir = os.path.join(run_dir, "plots")
+    radius = config["material"]["radius"]
+    v_impact = -config["impact"]["velocity"]
+    written = plots.save(plots.filling_profiles(results, radius), out_dir, "filling_profile")
+    frames = [rundir.read_frame(p) for p in plots.pick(paths, 8)]
+    written += plots.save(plots.velocity_profiles(frames, config["analysis"]["slice_thickness"] * radius, v_impact),
+                          out_dir, "velocity_profiles")
+    written += plots.save(plots.wave(results), out_dir, "wave")
+    written += plots.save(plots.snapshots([rundir.read_frame(p) for p in plots.pick(paths, 4)], v_impact), out_dir,
+                          "snapshots")
+    ts = os.path.join(run_dir, "timeseries.csv")
+    if os.path.exists(ts):
+        written += plots.save(plots.energy_budget(rundir.read_timeseries(ts)), out_dir, "energy")
+    return written

@@ -51,8 +51,9 @@ except ImportError:  # not POSIX: no lock against two studies on one folder
 import numpy as np
 
 from ..analysis import fit_velocity_law, linear_fit
-from ..io.config import SCHEMA, ConfigError, dump_toml, load_config, read_toml, resolve_config
+from ..io.config import FILE_KEYS, SCHEMA, ConfigError, dump_toml, load_config, read_toml, resolve_config
 from . import rundir
+from .runs import scenario
 
 __all__ = ["StudyError", "Point", "Study", "load_study", "run_study", "run_point", "collect_study",
            "study_table", "study_fits", "ALIASES", "RESOURCE"]
@@ -124,11 +125,12 @@ class Study:
         """The resolved run configuration of ``point`` (ConfigError naming the key if invalid);
         ``backend`` overrides run.backend."""
         raw = self.raw_config(point, threads, backend)
-        file = raw.get("aggregate", {}).get("file") if isinstance(raw.get("aggregate"), dict) else None
-        if isinstance(file, str) and not os.path.isabs(file):
-            from_study = dict(point.overrides).get("aggregate.file") is not None
-            root = os.path.dirname(os.path.abspath(self.path if from_study else self.base_path))
-            raw["aggregate"]["file"] = os.path.join(root, file)
+        for section, key in FILE_KEYS:
+            file = raw.get(section, {}).get(key) if isinstance(raw.get(section), dict) else None
+            if isinstance(file, str) and not os.path.isabs(file):
+                from_study = dict(point.overrides).get(f"{section}.{key}") is not None
+                root = os.path.dirname(os.path.abspath(self.path if from_study else self.base_path))
+                raw[section][key] = os.path.join(root, file)
         return resolve_config(raw, source=f"{os.path.basename(self.path)} point {point.name}")
 
 
@@ -275,7 +277,7 @@ def run_point(config_path: str, run_dir: str) -> dict:
     it afresh from ``config_path``.  Runs on a Dask worker (so a task that Dask reschedules
     after a worker died continues the run);
     returns a small summary and never raises for a failure of the run itself."""
-    from .impact import resume_run, start_run
+    from .runs import resume_run, start_run
 
     t0 = time.perf_counter()
     try:
@@ -301,7 +303,7 @@ def run_points(items) -> dict:
     """Run several points as one ensemble (adem.experiments.impact.run_ensemble), a Dask
     task like :func:`run_point`: ``items`` are (config path, run folder) pairs.  Returns
     {run folder: summary as run_point's}; a failure fails every point of the ensemble."""
-    from .impact import run_ensemble
+    from .runs import run_ensemble
 
     t0 = time.perf_counter()
     try:
@@ -329,10 +331,9 @@ def _ensembles(todo: list, ensemble_grains: int) -> list[list]:
     groups: dict = {}
     for item in todo:
         config = load_config(item[1])
-        run, agg = config["run"], config["aggregate"]
+        run = config["run"]
         key = (run["dt"], run["skin"], run["observe_every"])
-        grains = (agg["filling"] * agg["length"] * agg["width"] ** 2 / (4.0 / 3.0 * math.pi)
-                  if agg["file"] is None and agg["length"] else 1.0)
+        grains = scenario(config).estimated_grains(config)
         packs = groups.setdefault(key, [[]])
         if packs[-1] and sum(g for _, g in packs[-1]) + grains > ensemble_grains:
             packs.append([])

@@ -45,20 +45,17 @@ def _poisson(v):
     return None if -1 < v < 0.5 else "a Poisson ratio in (-1, 0.5)"
 
 
-def _lattice(v):
-    return None if v in ("square", "hex") else "'square' or 'hex'"
+def _one_of(*choices):
+    """A check that the value is one of ``choices`` (strings)."""
+    names = [repr(c) for c in choices]
+    text = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+    return lambda v: None if v in choices else text
 
 
-def _friction(v):
-    return None if v in ("limited", "explicit") else "'limited' or 'explicit'"
-
-
-def _backend(v):
-    return None if v in ("cpu", "cuda") else "'cpu' or 'cuda'"
-
-
-def _lever(v):
-    return None if v in ("radius", "contact") else "'radius' or 'contact'"
+_lattice = _one_of("square", "hex")
+_friction = _one_of("limited", "explicit")
+_backend = _one_of("cpu", "cuda")
+_lever = _one_of("radius", "contact")
 
 
 def _odd_window(v):
@@ -81,7 +78,19 @@ def _material_keys() -> dict:
     return keys
 
 
+def _kind(v):
+    return None if v in SCENARIO_SECTIONS else " or ".join(repr(k) for k in SCENARIO_SECTIONS)
+
+
+SCENARIO_SECTIONS = {"impact": ("aggregate", "impact", "analysis")}
+"""The sections of each ``[scenario] kind``; the other sections (material, scenario, run)
+apply to every kind.  A section of another kind is an error."""
+
 SCHEMA: dict[str, dict[str, Key]] = {
+    "scenario": {
+        "kind": Key(str, "impact", check=_kind,
+                    doc="the experiment: 'impact' (a slab on a grain wall, the default)"),
+    },
     "material": _material_keys(),
     "aggregate": {
         "length": Key((int, float), None, check=_positive, doc="along z, in grain radii"),
@@ -100,9 +109,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dt": Key((int, float), 2.5e-11, check=_positive,
                   doc="s (25 ps: converged with the limited friction, see README)"),
         "max_time": Key((int, float), 1e-3, check=_positive, doc="s, a cap on simulated time"),
-        "stop_when_settled": Key(bool, True, doc="stop once the wave has passed and the body is at rest"),
+        "stop_when_settled": Key(bool, True, doc="stop once the run's outcome is final (impact: the wave has passed "
+                                                  "and the body is at rest)"),
         "settle_energy_fraction": Key((int, float), 1e-3, check=_positive,
-                                      doc="at rest: kinetic energy below this fraction of the impact energy"),
+                                      doc="impact, at rest: kinetic energy below this fraction of the impact energy"),
         "frame_every": Key(int, 20000, check=_positive, doc="steps between saved frames"),
         "checkpoint_every": Key(int, 500000, check=_positive, doc="steps between checkpoints"),
         "observe_every": Key(int, 1000, check=_positive, doc="steps between time-series rows"),
@@ -151,24 +161,47 @@ def resolve_config(raw: dict, source: str = "config") -> dict:
     for section in raw:
         if section not in SCHEMA:
             raise ConfigError(f"{source}: unknown section [{section}]; known: {', '.join(SCHEMA)}")
+    kind = _resolve_section(raw, "scenario", source)["kind"]
+    for section in raw:
+        other = _owner(section)
+        if other is not None and other != kind:
+            raise ConfigError(f"{source}: section [{section}] belongs to scenario.kind = {other!r}, not to {kind!r} "
+                              f"(the sections of {kind!r}: {', '.join(SCENARIO_SECTIONS[kind])})")
     out = {}
-    for section, keys in SCHEMA.items():
-        given = raw.get(section, {})
-        if not isinstance(given, dict):
-            raise ConfigError(f"{source}: [{section}] must be a table")
-        for name in given:
-            if name not in keys:
-                raise ConfigError(f"{source}: unknown key {section}.{name}; known: {', '.join(keys)}")
-        resolved = {}
-        for name, key in keys.items():
-            where = f"{source}: {section}.{name}"
-            if name in given:
-                resolved[name] = _check_value(where, key, given[name])
-            elif key.required:
-                raise ConfigError(f"{where} is required ({key.doc})")
-            else:
-                resolved[name] = copy.deepcopy(key.default)
-        out[section] = resolved
+    for section in SCHEMA:
+        if _owner(section) in (None, kind):
+            out[section] = _resolve_section(raw, section, source)
+    if kind == "impact":
+        _check_impact(out, source)
+    return out
+
+
+def _owner(section: str) -> str | None:
+    """The scenario kind a section belongs to; None for the sections of every kind."""
+    return next((kind for kind, sections in SCENARIO_SECTIONS.items() if section in sections), None)
+
+
+def _resolve_section(raw: dict, section: str, source: str) -> dict:
+    keys = SCHEMA[section]
+    given = raw.get(section, {})
+    if not isinstance(given, dict):
+        raise ConfigError(f"{source}: [{section}] must be a table")
+    for name in given:
+        if name not in keys:
+            raise ConfigError(f"{source}: unknown key {section}.{name}; known: {', '.join(keys)}")
+    resolved = {}
+    for name, key in keys.items():
+        where = f"{source}: {section}.{name}"
+        if name in given:
+            resolved[name] = _check_value(where, key, given[name])
+        elif key.required:
+            raise ConfigError(f"{where} is required ({key.doc})")
+        else:
+            resolved[name] = copy.deepcopy(key.default)
+    return resolved
+
+
+def _check_impact(out: dict, source: str) -> None:
     agg = out["aggregate"]
     if agg["file"] is None:
         for name in ("length", "width", "filling"):
@@ -177,7 +210,6 @@ def resolve_config(raw: dict, source: str = "config") -> dict:
                                   f"({SCHEMA['aggregate'][name].doc})")
     elif not os.path.exists(agg["file"]):
         raise ConfigError(f"{source}: aggregate.file {agg['file']!r} does not exist")
-    return out
 
 
 def read_toml(path: str, what: str = "configuration file", error=ConfigError) -> dict:
@@ -195,11 +227,16 @@ def load_config(path) -> dict:
     """Read and resolve a run configuration TOML file."""
     path = os.fspath(path)
     raw = read_toml(path)
-    config = resolve_config(raw, source=path)
-    if config["aggregate"]["file"] is not None and not os.path.isabs(config["aggregate"]["file"]):
-        config["aggregate"]["file"] = os.path.join(os.path.dirname(os.path.abspath(path)),
-                                                   config["aggregate"]["file"])
-    return config
+    root = os.path.dirname(os.path.abspath(path))
+    for section, key in FILE_KEYS:
+        table = raw.get(section)
+        if isinstance(table, dict) and isinstance(table.get(key), str) and not os.path.isabs(table[key]):
+            raw[section][key] = os.path.join(root, table[key])
+    return resolve_config(raw, source=path)
+
+
+FILE_KEYS = (("aggregate", "file"),)
+"""The keys that name files; relative paths are relative to the configuration file."""
 
 
 def material_from_config(config: dict) -> Material:

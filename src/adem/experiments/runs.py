@@ -1,0 +1,318 @@
+"""Run folders: one machinery for every experiment kind (scenario).
+
+A run configuration's ``[scenario] kind`` (default ``"impact"``) names the scenario module
+(:data:`SCENARIOS`) that builds the simulation, gives the time-series rows, says when the
+run is done, measures the results and draws the plots; everything else is done here, the
+same for every kind: the run folder, its observers and checkpoints, resume after a kill,
+re-analysis, the plots and (through the study runner) ensembles on the GPU.
+
+    config.toml        the resolved configuration (every parameter, defaults included)
+    provenance.json    versions, git commit, threads, seed, host, start time
+    log.txt            what happened, with times
+    timeseries.csv     every ``run.observe_every`` steps: the scenario's row (its COLUMNS)
+    frames/            every ``run.frame_every`` steps: positions, velocities, angular velocities
+                       (and at t = 0 and at the end)
+    checkpoints/       every ``run.checkpoint_every`` steps: the complete simulation state
+    final.h5           the final simulation state (adem.Simulation.load reads it)
+    status.json        running / analysing / finished / failed, steps, wall-clock time, throughput
+    results.json       the scenario's measurements, then its stop flag (``DONE_KEY``),
+                       ``simulated_time`` [s], ``steps`` and ``grain_steps_per_second``
+    plots/             PNG and PDF figures (adem.plots)
+
+A scenario module provides:
+
+    KIND, COLUMNS, DONE_KEY               its name, time-series columns, stop flag's name
+    build_simulation(config) -> Simulation  the state at t = 0, launched
+    observe(sim, config) -> dict          one time-series row (every column)
+    Stopper(initial, config, series)      the stop condition: .record(row) is called with
+                                          every recorded row, .done(row) says whether the
+                                          run is done; ``initial`` is the state at t = 0 and
+                                          ``series`` the rows recorded so far (a resumed run)
+    seed(config), describe(sim)           for the provenance and the log
+    measure(initial, final, series, config) -> dict   the results
+    warnings(results) -> list[str]        lines for the log at the end of a run
+    plot(run_dir, config, results) -> list[str]       the figures written
+"""
+from __future__ import annotations
+
+import datetime
+import glob
+import importlib
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from .. import __version__
+from ..io.config import dump_toml, load_config
+from ..simulation import Simulation
+from . import rundir
+
+__all__ = ["SCENARIOS", "scenario", "RunExistsError", "start_run", "resume_run", "run_ensemble", "analyze_run"]
+
+SCENARIOS = {"impact": "adem.experiments.impact", "collision": "adem.experiments.collision"}
+"""``[scenario] kind`` → the module of that scenario."""
+
+
+class RunExistsError(FileExistsError):
+    """The run folder exists and holds files; pass force=True (--force) to replace it."""
+
+
+def scenario(config: dict):
+    """The scenario module of a resolved configuration (``config["scenario"]["kind"]``)."""
+    return importlib.import_module(SCENARIOS[config["scenario"]["kind"]])
+
+
+# ----------------------------------------------------------------------------- run folder
+def _log(run_dir: str, message: str) -> None:
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    with open(os.path.join(run_dir, "log.txt"), "a") as fh:
+        fh.write(f"{stamp} {message}\n")
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _provenance(config: dict, sim: Simulation) -> dict:
+    import numba
+
+    return {"adem_version": __version__, "git_commit": _git_commit(), "numba_version": numba.__version__,
+            "numpy_version": np.__version__, "python": sys.version.split()[0], "platform": platform.platform(),
+            "host": platform.node(), "backend": sim.backend, "threads": sim.threads,
+            "threading_layer": os.environ.get("NUMBA_THREADING_LAYER"),
+            "scenario": config["scenario"]["kind"], "seed": scenario(config).seed(config), "n_grains": len(sim.state),
+            "started": datetime.datetime.now().isoformat(timespec="seconds")}
+
+
+def _checkpoint_dir(run_dir: str) -> str:
+    return os.path.join(run_dir, "checkpoints")
+
+
+def _save_checkpoint(run_dir: str, sim: Simulation, keep: int = 2) -> None:
+    directory = _checkpoint_dir(run_dir)
+    os.makedirs(directory, exist_ok=True)
+    sim.save(os.path.join(directory, f"step_{sim.step:012d}.h5"))
+    for old in sorted(glob.glob(os.path.join(directory, "step_*.h5")))[:-keep]:
+        os.remove(old)
+
+
+def _latest_checkpoint(run_dir: str) -> Simulation:
+    """The newest checkpoint that loads; a truncated or corrupt one is skipped (and logged)."""
+    for path in sorted(glob.glob(os.path.join(_checkpoint_dir(run_dir), "step_*.h5")), reverse=True):
+        try:
+            return Simulation.load(path)
+        except (ValueError, OSError, KeyError) as exc:
+            _log(run_dir, f"checkpoint {os.path.basename(path)} unusable ({exc}); trying the previous one")
+    raise FileNotFoundError(f"{run_dir}: no usable checkpoint to resume from")
+
+
+def _new_run(config_path: str, run_dir: str, force: bool) -> tuple[Simulation, dict]:
+    """A new run folder from a configuration file: its simulation at t = 0 and config."""
+    config = load_config(config_path)
+    if os.path.isdir(run_dir) and os.listdir(run_dir):
+        if not force:
+            raise RunExistsError(f"{run_dir} exists and is not empty; use --force to replace it")
+        shutil.rmtree(run_dir)
+    os.makedirs(run_dir, exist_ok=True)
+    rundir.atomic_write_text(os.path.join(run_dir, "config.toml"), dump_toml(config))
+    sc = scenario(config)
+    _log(run_dir, f"building the {sc.BUILDS} ({config_path})")
+    sim = sc.build_simulation(config)
+    rundir.write_json(os.path.join(run_dir, "provenance.json"), _provenance(config, sim))
+    _log(run_dir, sc.describe(sim))
+    return sim, config
+
+
+def start_run(config_path: str, run_dir: str, force: bool = False, progress: bool = True) -> dict:
+    """Set up a new run folder from a configuration file and run it to the end."""
+    sim, config = _new_run(config_path, run_dir, force)
+    return _execute(run_dir, sim, config, progress, fresh=True)
+
+
+def _interrupted_run(run_dir: str) -> tuple[Simulation, dict] | None:
+    """The simulation of an interrupted run at its newest usable checkpoint, with the run
+    folder cut back to that step; None if the run had already finished."""
+    config = load_config(os.path.join(run_dir, "config.toml"))
+    status_path = os.path.join(run_dir, "status.json")
+    if os.path.exists(status_path) and rundir.read_json(status_path).get("state") in ("analysing", "finished"):
+        return None
+    sim = _latest_checkpoint(run_dir)
+    _log(run_dir, f"resuming from step {sim.step}")
+    rundir.truncate_timeseries(os.path.join(run_dir, "timeseries.csv"), sim.step)
+    rundir.drop_frames_after(os.path.join(run_dir, "frames"), sim.step)
+    return sim, config
+
+
+def resume_run(run_dir: str, progress: bool = True) -> dict:
+    """Continue a run from its newest usable checkpoint (bitwise as if never stopped)."""
+    resumed = _interrupted_run(run_dir)
+    if resumed is None:
+        _log(run_dir, "resume: the run had already finished; re-analysing")
+        return _analyse_and_finish(run_dir)
+    return _execute(run_dir, *resumed, progress, fresh=False)
+
+
+def _initial_state(run_dir: str):
+    """The state at t = 0 of a run folder (its first frame)."""
+    paths = rundir.frame_paths(os.path.join(run_dir, "frames"))
+    if not paths:
+        raise FileNotFoundError(f"{run_dir}: no frames (the first one is the state at t = 0)")
+    return rundir.read_frame(paths[0])[2]
+
+
+class _Run:
+    """One run folder's simulation with its observers attached: the time series, frames
+    and checkpoints, the scenario's stop condition and the step cap."""
+
+    def __init__(self, run_dir: str, sim: Simulation, config: dict, fresh: bool):
+        self.run_dir, self.sim, self.config = run_dir, sim, config
+        self.scenario = sc = scenario(config)
+        run = config["run"]
+        self.frames = os.path.join(run_dir, "frames")
+        ts_path = os.path.join(run_dir, "timeseries.csv")
+        series = {} if fresh or not os.path.exists(ts_path) else rundir.read_timeseries(ts_path)
+        self.stopper = sc.Stopper(sim.state.copy() if fresh else _initial_state(run_dir), config, series)
+        self.series = rundir.TimeSeries(ts_path, sc.COLUMNS)
+        self.last: dict = {}
+        sim.attach(self.record, every=run["observe_every"])
+        sim.attach(lambda s: rundir.write_frame(self.frames, s.step, s.time, s.state), every=run["frame_every"])
+        sim.attach(lambda s: _save_checkpoint(run_dir, s), every=run["checkpoint_every"])
+        if fresh:
+            self.record(sim)
+            rundir.write_frame(self.frames, 0, 0.0, sim.state)
+            _save_checkpoint(run_dir, sim)
+        else:
+            self.last.update(sc.observe(sim, config))
+        self.steps_left = max(0, int(math.ceil(run["max_time"] / sim.dt - 1e-9)) - sim.step)
+        self.until = (lambda s: self.stopper.done(self.last)) if run["stop_when_settled"] else None
+        self.status_path = os.path.join(run_dir, "status.json")
+        rundir.write_json(self.status_path, {"state": "running", "step": sim.step})
+        self.start_step = sim.step
+
+    def record(self, sim: Simulation) -> None:
+        self.last.update(self.scenario.observe(sim, self.config))
+        self.series.append(self.last)
+        self.stopper.record(self.last)
+
+    def failed(self, exc: BaseException) -> None:
+        self.series.close()
+        _log(self.run_dir, f"stopped at step {self.sim.step}: {type(exc).__name__}: {exc}")
+        rundir.write_json(self.status_path, {"state": "failed", "step": self.sim.step, "error": str(exc)})
+
+    def conclude(self, wall_clock: float) -> dict:
+        """The final frame and state, the status, the analysis: the run's results."""
+        sim, sc = self.sim, self.scenario
+        self.series.close()
+        steps_here = sim.step - self.start_step
+        rundir.write_frame(self.frames, sim.step, sim.time, sim.state)
+        sim.save(os.path.join(self.run_dir, "final.h5"))
+        done = bool(self.stopper.done(sc.observe(sim, self.config)))
+        status = {"state": "analysing", "step": sim.step, "time": sim.time, sc.DONE_KEY: done,
+                  "wall_clock_seconds": wall_clock,
+                  "grain_steps_per_second": len(sim.state) * steps_here / wall_clock if wall_clock > 0 else None}
+        rundir.write_json(self.status_path, status)
+        _log(self.run_dir, f"finished at step {sim.step} (t = {sim.time:.4e} s, {sc.DONE_KEY.replace('_', ' ')}: "
+                           f"{done})")
+        results = _analyse_and_finish(self.run_dir)
+        for line in sc.warnings(results):
+            _log(self.run_dir, f"WARNING: {line}")
+        return results
+
+
+def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh: bool) -> dict:
+    run = _Run(run_dir, sim, config, fresh)
+    t0 = time.perf_counter()
+    try:
+        sim.run(max_steps=run.steps_left, until=run.until, check_every=config["run"]["observe_every"],
+                progress=progress)
+    except BaseException as exc:
+        run.failed(exc)
+        raise
+    return run.conclude(time.perf_counter() - t0)
+
+
+def run_ensemble(points, progress: bool = False) -> dict:
+    """Run several run folders as one adem.Ensemble (on the GPU: one launch per kernel for
+    all): ``points`` are (config path, run folder) pairs; a folder holding an interrupted
+    run continues from its newest checkpoint, a finished one is re-analysed, any other
+    starts afresh.  Every run keeps its own folder, observers, checkpoints, stop condition
+    and results, as if run alone.  The points must share dt, skin, backend and
+    run.observe_every.  Returns {run folder: results}; an instability fails every run of
+    the ensemble (SimulationUnstable, raised)."""
+    from ..ensemble import Ensemble
+
+    runs, results = [], {}
+    for config_path, run_dir in points:
+        status_path = os.path.join(run_dir, "status.json")
+        state = rundir.read_json(status_path).get("state") if os.path.exists(status_path) else None
+        resumed = _interrupted_run(run_dir) if state in ("running", "analysing", "finished") and (
+            state != "running" or glob.glob(os.path.join(_checkpoint_dir(run_dir), "step_*.h5"))) else False
+        if resumed is None:
+            results[run_dir] = _analyse_and_finish(run_dir)
+            continue
+        sim, config = resumed if resumed else _new_run(config_path, run_dir, force=True)
+        runs.append(_Run(run_dir, sim, config, fresh=not resumed))
+    if not runs:
+        return results
+    every = {r.config["run"]["observe_every"] for r in runs}
+    if len(every) > 1:
+        raise ValueError(f"run.observe_every must be the same for an ensemble's runs, got {sorted(every)}")
+    by_sim = {id(r.sim): r for r in runs}
+    ensemble = Ensemble([r.sim for r in runs])
+    t0 = time.perf_counter()
+    try:
+        ensemble.run(max_steps=[r.steps_left for r in runs], check_every=every.pop(), progress=progress,
+                     until=lambda s: by_sim[id(s)].until is not None and by_sim[id(s)].until(s))
+    except BaseException as exc:
+        for r in runs:
+            r.failed(exc)
+        raise
+    ensemble.release()
+    wall_clock = time.perf_counter() - t0
+    for r in runs:
+        results[r.run_dir] = r.conclude(wall_clock)
+    return results
+
+
+# ----------------------------------------------------------------------------- analysis
+def _analyse_and_finish(run_dir: str) -> dict:
+    """Analyse a run whose simulation has ended, then mark it "finished": a run counts as
+    finished only once its results.json is written."""
+    results = analyze_run(run_dir)
+    status_path = os.path.join(run_dir, "status.json")
+    rundir.write_json(status_path, {**rundir.read_json(status_path), "state": "finished"})
+    return results
+
+
+def analyze_run(run_dir: str, plots: bool = True) -> dict:
+    """Recompute every measurement from the saved frames and time series; write
+    results.json (and the plots)."""
+    config = load_config(os.path.join(run_dir, "config.toml"))
+    sc = scenario(config)
+    paths = rundir.frame_paths(os.path.join(run_dir, "frames"))
+    if not paths:
+        raise FileNotFoundError(f"{run_dir}: no frames to analyse")
+    _, _, initial = rundir.read_frame(paths[0])
+    final_step, final_time, final = rundir.read_frame(paths[-1])
+    ts_path = os.path.join(run_dir, "timeseries.csv")
+    series = rundir.read_timeseries(ts_path) if os.path.exists(ts_path) else {}
+    results = sc.measure(initial, final, series, config)
+    status_path = os.path.join(run_dir, "status.json")
+    status = rundir.read_json(status_path) if os.path.exists(status_path) else {}
+    results.update({sc.DONE_KEY: bool(status.get(sc.DONE_KEY, False)), "simulated_time": final_time,
+                    "steps": final_step, "grain_steps_per_second": status.get("grain_steps_per_second")})
+    rundir.write_json(os.path.join(run_dir, "results.json"), results)
+    if plots:
+        sc.plot(run_dir, config, results)
+    return results
