@@ -92,7 +92,7 @@ def test_unwrapped_positions_of_a_drifting_bond_are_continuous_across_boundaries
     t = sim.time
     np.testing.assert_allclose(sim.state.unwrapped_positions(), x0 + velocity * t, rtol=0, atol=1e-8 * R)
     expected_images = np.floor((x0[:, :2] + velocity[:2] * t) / [box.lx, box.ly])
-    assert np.all(np.abs(sim.state.images - expected_images) <= 1)
+    assert np.all(np.abs(sim.state.images[:, :2] - expected_images) <= 1) and np.all(sim.state.images[:, 2] == 0)
     assert np.all(np.abs(sim.state.images[:, 0]) >= 2) and np.all(np.abs(sim.state.images[:, 1]) >= 1)
     assert sim.observables()["contacts"] == 1
 

@@ -111,8 +111,8 @@ def test_reading_a_hand_written_file(tmp_path, style, images, velocities):
     # origin (xlo, ylo) moves to 0; x = 6e-6 lies past xhi and wraps with one more image
     np.testing.assert_allclose(state.positions, [[1e-6, 2e-6, 3e-6], [5e-6, 7e-6, 5e-6], [1e-6, 1e-6, 0.0]],
                                rtol=1e-12, atol=1e-21)
-    np.testing.assert_array_equal(state.images, ([[3, -1], [0, 1], [0, 0]] if images else
-                                                 [[1, 0], [0, 0], [0, 0]]))
+    np.testing.assert_array_equal(state.images, ([[3, -1, 0], [0, 1, 0], [0, 0, 0]] if images else
+                                                 [[1, 0, 0], [0, 0, 0], [0, 0, 0]]))
     np.testing.assert_array_equal(state.radii, [0.76e-6, 0.8e-6, 0.76e-6])
     np.testing.assert_array_equal(state.densities, [2500, 2000, 2000])
     np.testing.assert_array_equal(state.immobile, [False, False, True])

@@ -11,26 +11,47 @@ __all__ = ["Box", "State"]
 
 @dataclasses.dataclass(frozen=True)
 class Box:
-    """Periodic in x and y with lengths ``lx``, ``ly`` [m] (x ∈ [0, lx), y ∈ [0, ly)); open in z.
+    """The simulation box: each axis periodic or open (SI units).
 
-    ``lz`` [m] is the height of a confining volume z ∈ [0, lz] where one applies (the
-    builder); the simulation ignores it.
+    lx, ly, lz : lengths [m].  A periodic axis needs its length (coordinates in [0, L));
+        an open axis needs none (None), and the cell grid follows the grains.  ``lz`` of an
+        open z is the height of a confining volume z ∈ [0, lz] where one applies (the
+        builder); the simulation ignores it.
+    periodic : (x, y, z) flags; default (True, True, False): periodic in x and y, open in z
+        (the wall impact).  ``Box(None, None, periodic=(False, False, False))`` is fully
+        open (colliding aggregates).
     """
 
-    lx: float
-    ly: float
+    lx: float | None
+    ly: float | None
     lz: float | None = None
+    periodic: tuple = (True, True, False)
 
     def __post_init__(self) -> None:
-        for name in ("lx", "ly") + (("lz",) if self.lz is not None else ()):
+        flags = tuple(bool(f) for f in self.periodic)
+        if len(flags) != 3:
+            raise ValueError(f"Box.periodic must be three flags (x, y, z), got {self.periodic!r}")
+        object.__setattr__(self, "periodic", flags)
+        for axis, name in enumerate(("lx", "ly", "lz")):
             value = getattr(self, name)
+            if value is None:
+                if flags[axis]:
+                    raise ValueError(f"Box.{name} must be given for a periodic axis")
+                continue
             if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"Box.{name} must be a finite length > 0 m, got {value!r}")
             object.__setattr__(self, name, float(value))
 
     @property
+    def lengths(self) -> np.ndarray:
+        """(3,) the periodic lengths [m], 0 for an open axis (the shift of a pair across it)."""
+        return np.array([getattr(self, n) if p else 0.0 for n, p in zip(("lx", "ly", "lz"), self.periodic)])
+
+    @property
     def area(self) -> float:
         """Cross-section L_x L_y [m²]."""
+        if self.lx is None or self.ly is None:
+            raise ValueError("Box.area needs both lx and ly")
         return self.lx * self.ly
 
 
@@ -49,8 +70,9 @@ class State:
 
     positions, velocities, angular_velocities : (N, 3) float64 [m, m/s, rad/s]
     radii : (N,) [m];  densities : (N,) [kg/m³];  immobile : (N,) bool (wall grains)
-    images : (N, 2) int64 periodic image counters in x and y, so that the unwrapped
-    position is positions + images · (lx, ly);  ids : (N,) int64 (e.g. LAMMPS atom ids).
+    images : (N, 3) int64 periodic image counters (0 along open axes), so that the unwrapped
+    position is positions + images · (lx, ly, lz) (an (N, 2) array, x and y, is taken too);
+    ids : (N,) int64 (e.g. LAMMPS atom ids).
     """
 
     def __init__(self, positions, radii, box: Box, *, velocities=None, angular_velocities=None,
@@ -74,7 +96,9 @@ class State:
         if n and not np.all(self.densities > 0):
             raise ValueError("State.densities must be > 0 kg/m³")
         self.immobile = _array("immobile", np.zeros(n, bool) if immobile is None else immobile, (n,), bool)
-        self.images = _array("images", np.zeros((n, 2), np.int64) if images is None else images, (n, 2), np.int64)
+        if images is not None and np.ndim(images) == 2 and np.shape(images)[1] == 2:  # x, y only (older files)
+            images = np.column_stack([images, np.zeros(len(images), np.int64)])
+        self.images = _array("images", np.zeros((n, 3), np.int64) if images is None else images, (n, 3), np.int64)
         self.ids = _array("ids", np.arange(1, n + 1) if ids is None else ids, (n,), np.int64)
         self.velocities[self.immobile] = 0.0
         self.angular_velocities[self.immobile] = 0.0
@@ -102,10 +126,7 @@ class State:
 
     def unwrapped_positions(self) -> np.ndarray:
         """Positions with the periodic images undone [m]."""
-        out = self.positions.copy()
-        out[:, 0] += self.images[:, 0] * self.box.lx
-        out[:, 1] += self.images[:, 1] * self.box.ly
-        return out
+        return self.positions + self.images * self.box.lengths
 
     def copy(self) -> "State":
         return State(self.positions, self.radii, self.box, velocities=self.velocities,
@@ -123,7 +144,8 @@ class State:
         """Join states sharing one box (e.g. a body and its wall); ids renumbered 1..N by default."""
         box = states[0].box
         for s in states[1:]:
-            if (s.box.lx, s.box.ly) != (box.lx, box.ly):
+            if (s.box.periodic != box.periodic
+                    or any(p and a != b for p, a, b in zip(box.periodic, s.box.lengths, box.lengths))):
                 raise ValueError("State.concatenate: the states have different periodic boxes")
         cat = lambda name: np.concatenate([getattr(s, name) for s in states])  # noqa: E731
         ids = None if renumber else cat("ids")
@@ -135,13 +157,15 @@ class State:
         """All per-grain arrays and the box, by name (for saving)."""
         out = {name: getattr(self, name) for name in
                ("positions", "velocities", "angular_velocities", "radii", "densities", "immobile", "images", "ids")}
-        out["box"] = np.array([self.box.lx, self.box.ly, np.nan if self.box.lz is None else self.box.lz])
+        b = self.box
+        out["box"] = np.array([np.nan if v is None else v for v in (b.lx, b.ly, b.lz)] + [float(p) for p in b.periodic])
         return out
 
     @classmethod
     def from_arrays(cls, arrays) -> "State":
         b = np.asarray(arrays["box"], dtype=np.float64)
-        box = Box(float(b[0]), float(b[1]), None if np.isnan(b[2]) else float(b[2]))
+        box = Box(*(None if np.isnan(v) else float(v) for v in b[:3]),
+                  periodic=tuple(bool(p) for p in b[3:6]) if len(b) >= 6 else (True, True, False))
         return cls(arrays["positions"], arrays["radii"], box, velocities=arrays["velocities"],
                    angular_velocities=arrays["angular_velocities"], densities=arrays["densities"],
                    immobile=arrays["immobile"], images=arrays["images"], ids=arrays["ids"])

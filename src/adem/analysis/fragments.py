@@ -14,13 +14,13 @@ __all__ = ["Fragments", "contact_pairs", "fragments", "minimum_image"]
 
 
 def _periods(box: Box | None) -> np.ndarray:
-    """Period per axis [m]: (L_x, L_y, 0) for a :class:`Box` (periodic x, y; open z), zeros
-    for ``box=None`` (open in every direction); 0 means open."""
-    return np.zeros(3) if box is None else np.array([box.lx, box.ly, 0.0])
+    """Period per axis [m]: the periodic lengths of a :class:`Box` (Box.lengths: 0 along its
+    open axes), zeros for ``box=None`` (open in every direction); 0 means open."""
+    return np.zeros(3) if box is None else box.lengths
 
 
 def minimum_image(d, box: Box | None) -> np.ndarray:
-    """Separations ``d`` (..., 3) [m] reduced to the minimum image in the periodic x and y of
+    """Separations ``d`` (..., 3) [m] reduced to the minimum image along the periodic axes of
     ``box``; unchanged (a float copy) for ``box=None`` (open box)."""
     d = np.array(d, dtype=np.float64)
     periods = _periods(box)
@@ -32,8 +32,7 @@ def minimum_image(d, box: Box | None) -> np.ndarray:
 def _into_box(positions: np.ndarray, box: Box | None, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
     """Coordinates inside [0, L) per axis for a periodic cKDTree, and the box lengths L.
 
-    Periodic axes (x, y of a :class:`Box`) wrap; open ones (z, or every axis for
-    ``box=None``) are shifted to start at 0 and given a period longer than the body by
+    Periodic axes of a :class:`Box` wrap; open ones (every axis for ``box=None``) are shifted to start at 0 and given a period longer than the body by
     2 ``cutoff``: no pair can then meet across it.
     """
     p = np.array(positions, dtype=np.float64)
@@ -50,7 +49,7 @@ def _into_box(positions: np.ndarray, box: Box | None, cutoff: float) -> tuple[np
 
 def contact_pairs(positions, radii, box: Box | None) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i < j) of grains in contact, δ = R_i + R_j − d > 0, with the minimum
-    image in the periodic x and y of ``box``; ``box=None`` is an open box (no periodicity).
+    image along the periodic axes of ``box``; ``box=None`` is an open box (no periodicity).
     positions (N, 3) [m], radii (N,) or scalar [m]."""
     positions = np.asarray(positions, dtype=np.float64)
     radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), positions.shape[:1])

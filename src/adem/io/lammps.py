@@ -238,10 +238,23 @@ def read_lammps_data(path, immobile_types: Iterable[int] = (IMMOBILE_TYPE,)) -> 
 
 
 # --------------------------------------------------------------------------- writing
-def _z_bounds(state: State, zlo: float | None, zhi: float | None) -> tuple[float, float]:
-    """z bounds [m]: given ones are checked to hold every grain centre; missing ones
-    enclose every grain surface with a margin of max(2 R_max, 10 % of the body height)."""
-    z = state.positions[:, 2]
+def _box_bounds(state: State, zlo: float | None = None, zhi: float | None = None) -> list:
+    """(lo, hi) [m] per axis: (0, L) along a periodic axis; along an open one the given
+    bounds (z only) or bounds enclosing every grain (_open_bounds)."""
+    out = []
+    for axis in range(3):
+        if state.box.periodic[axis]:
+            out.append((0.0, float(state.box.lengths[axis])))
+        else:
+            out.append(_open_bounds(state, axis, *((zlo, zhi) if axis == 2 else (None, None))))
+    return out
+
+
+def _open_bounds(state: State, axis: int, zlo: float | None, zhi: float | None) -> tuple[float, float]:
+    """Bounds [m] of an open axis: given ones are checked to hold every grain centre;
+    missing ones enclose every grain surface with a margin of max(2 R_max, 10 % of the
+    body's extent)."""
+    z = state.positions[:, axis]
     if state.n == 0 and (zlo is None or zhi is None):
         raise ValueError("give zlo and zhi to write an empty state")
     if state.n:
@@ -250,9 +263,9 @@ def _z_bounds(state: State, zlo: float | None, zhi: float | None) -> tuple[float
         zlo = bottom - margin if zlo is None else float(zlo)
         zhi = top + margin if zhi is None else float(zhi)
     if not (math.isfinite(zlo) and math.isfinite(zhi) and zhi > zlo):
-        raise ValueError(f"z bounds must be finite with zhi > zlo, got {zlo!r} {zhi!r}")
+        raise ValueError(f"{'xyz'[axis]} bounds must be finite with hi > lo, got {zlo!r} {zhi!r}")
     if state.n and not (np.all(z >= zlo) and np.all(z < zhi)):
-        raise ValueError(f"some grain centres lie outside [zlo, zhi) = [{zlo!r}, {zhi!r}) m; "
+        raise ValueError(f"some grain centres lie outside [{'xyz'[axis]}lo, {'xyz'[axis]}hi) = [{zlo!r}, {zhi!r}) m; "
                          "LAMMPS would drop them")
     return zlo, zhi
 
@@ -271,15 +284,14 @@ def write_lammps_data(state: State, path, style: str = "sphere",
     """
     if style not in _STYLES:
         raise ValueError(f"style must be one of {_STYLES}, got {style!r}")
-    zlo, zhi = _z_bounds(state, zlo, zhi)
-    box = state.box
+    (xlo, xhi), (ylo, yhi), (zlo, zhi) = _box_bounds(state, zlo, zhi)
     p, v, w, img = state.positions, state.velocities, state.angular_velocities, state.images
     text = (f"LAMMPS data file written by adem {__version__} (atom_style {style}, units si)\n\n"
             f"{state.n} atoms\n2 atom types\n\n"
-            f"0.0 {box.lx!r} xlo xhi\n0.0 {box.ly!r} ylo yhi\n{zlo!r} {zhi!r} zlo zhi\n\n"
+            f"{xlo!r} {xhi!r} xlo xhi\n{ylo!r} {yhi!r} ylo yhi\n{zlo!r} {zhi!r} zlo zhi\n\n"
             f"Atoms # {style}\n\n"
             + rows(state.ids, grain_types(state), 2.0 * state.radii, state.densities,
-                    p[:, 0], p[:, 1], p[:, 2], img[:, 0], img[:, 1], np.zeros(state.n, np.int64))
+                    p[:, 0], p[:, 1], p[:, 2], img[:, 0], img[:, 1], img[:, 2])
             + "\nVelocities\n\n"
             + rows(state.ids, v[:, 0], v[:, 1], v[:, 2], w[:, 0], w[:, 1], w[:, 2]))
     with open(path, "w", encoding="utf-8") as f:
@@ -287,12 +299,13 @@ def write_lammps_data(state: State, path, style: str = "sphere",
 
 
 def _dump_frame(state: State, step: int, time: float | None) -> str:
-    zlo, zhi = _z_bounds(state, None, None)
+    bounds = _box_bounds(state)
+    flags = " ".join("pp" if periodic else "ff" for periodic in state.box.periodic)
     p, v, w = state.positions, state.velocities, state.angular_velocities
     head = f"ITEM: TIME\n{time!r}\n" if time is not None else ""
     return (head + f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{state.n}\n"
-            f"ITEM: BOX BOUNDS pp pp ff\n0.0 {state.box.lx!r}\n0.0 {state.box.ly!r}\n{zlo!r} {zhi!r}\n"
-            "ITEM: ATOMS id type radius x y z vx vy vz wx wy wz\n"
+            f"ITEM: BOX BOUNDS {flags}\n" + "".join(f"{lo!r} {hi!r}\n" for lo, hi in bounds)
+            + "ITEM: ATOMS id type radius x y z vx vy vz wx wy wz\n"
             + rows(state.ids, grain_types(state), state.radii, p[:, 0], p[:, 1], p[:, 2],
                     v[:, 0], v[:, 1], v[:, 2], w[:, 0], w[:, 1], w[:, 2]))
 

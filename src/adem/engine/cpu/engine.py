@@ -10,6 +10,7 @@ import numpy as np
 from ...model import contact
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, Engine
+from ..geometry import check_box, shifts_in_lengths
 from . import kernels, neighbors, reorder
 
 # A second thread pays from about 1000 grains on: at 1042 grains 40 against 53 ns per
@@ -39,14 +40,19 @@ class CpuEngine(Engine):
         self.threads = int(threads) if threads is not None else default_threads(n)
         if not 1 <= self.threads <= numba.config.NUMBA_NUM_THREADS:
             raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {threads!r}")
-        neighbors.check_box(state.box.lx, state.box.ly, float(state.radii.max()), skin)
+        if state.box.periodic[2]:
+            raise NotImplementedError("a box periodic in z is not supported by the cpu backend yet (its pair pass "
+                                      "has no z shift); the cuda backend supports it")
+        check_box(state.box, float(state.radii.max()), skin)
         self.box = state.box
+        self._lengths = state.box.lengths
+        self._periodic = np.array(state.box.periodic, dtype=np.uint8)
         self.params = params
         self.dt = dt
         self.skin = skin
         self.max_overlap = max_overlap
         self.rebuild_every_step = rebuild_every_step
-        self.n_chunks = self.threads if checkpoint is None else int(checkpoint["n_chunks"])
+        self.n_chunks = self.threads if checkpoint is None else int(checkpoint.get("n_chunks", self.threads))
         self._chunk_acc = np.zeros((self.n_chunks, kernels._N_CHUNK_ACC))
         self._scratch = kernels.scratch_buffer(self.n_chunks)
         self._cur = np.zeros(1, dtype=np.int64)  # which set of self._memory holds the last evaluation
@@ -66,13 +72,13 @@ class CpuEngine(Engine):
         """Wrap into the box, re-order the grains in space, rebuild the pair list.  With
         ``close``, the pairs of the old list first book the rest of their dissipated work."""
         g = self._g
-        box = self.box
         if close:
             kernels.close_pairs(g.x, g.v, g.w, g.radii, *self._pair_list(), self.params,
                                 self._memory[self._cur[0]], self._acc, self.dt)
-        neighbors.wrap_positions(g.x, g.images, box.lx, box.ly)
-        g.permute(neighbors.spatial_order(g.x, g.radii, box.lx, box.ly, self.skin))
-        self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, box.lx, box.ly, self.skin)
+        lengths, periodic = self._lengths, self._periodic
+        neighbors.wrap_positions(g.x, g.images, lengths, periodic)
+        g.permute(neighbors.spatial_order(g.x, g.radii, lengths, periodic, self.skin))
+        self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, lengths, periodic, self.skin)[:4]
         self._x_ref = g.x.copy()
         self._chunk_pairs()
         self._memory = kernels.memory_rows(len(self._pairs[0]))
@@ -83,12 +89,12 @@ class CpuEngine(Engine):
 
     def _pair_list(self) -> tuple:
         """The pair list as the kernels take it: i, j (int32), the periodic shifts of j in
-        units of the box (int8), the box lengths lx, ly [m]."""
-        return (*self._pairs, self.box.lx, self.box.ly)
+        units of the box (int8), the periodic lengths lx, ly [m] (0 along an open axis)."""
+        return (*self._pairs, self._lengths[0], self._lengths[1])
 
     def _pair_shifts(self) -> tuple:
         """The periodic shifts (x, y) of every listed pair's j [m]."""
-        return self._pairs[2] * self.box.lx, self._pairs[3] * self.box.ly
+        return self._pairs[2] * self._lengths[0], self._pairs[3] * self._lengths[1]
 
     def _start_loads(self) -> None:
         """Each grain's friction norm and the stability loads of its present contacts (the
@@ -210,9 +216,9 @@ class CpuEngine(Engine):
         self._g = _Grains(state, forces, torques, external_force, ck["order"])
         self._acc = np.ascontiguousarray(ck["acc"])
         self._x_ref = np.ascontiguousarray(ck["x_ref"])
-        box = self.box
         self._pairs = (ck["pair_i"].astype(np.int32), ck["pair_j"].astype(np.int32),
-                       np.rint(ck["shift_x"] / box.lx).astype(np.int8), np.rint(ck["shift_y"] / box.ly).astype(np.int8))
+                       *(shifts_in_lengths(ck[name], length) for name, length in (("shift_x", self._lengths[0]),
+                                                                                    ("shift_y", self._lengths[1]))))
         self._chunk_pairs()
         self._start_loads()
         if "stability_load" in ck:  # files written before the limited friction recompute them

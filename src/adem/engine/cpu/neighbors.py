@@ -1,10 +1,16 @@
-"""Cell list + half Verlet list with skin for a box periodic in x, y and open in z.
+"""Cell list + half Verlet list with skin, each axis periodic or open.
 
-Each pair (i < j) within R_i + R_j + skin is listed once, with the periodic shift
-(s_x L_x, s_y L_y), s ∈ {−1, 0, 1} (int8), that takes x_j to the image nearest x_i, so that
-the force loop needs no minimum-image arithmetic.  Grain indices are int32, so that a pair
-takes 10 bytes.  Pairs of two immobile grains are left out.  The list stays
-valid while no grain has moved more than half the skin since the build.
+Each pair (i < j) within R_i + R_j + skin is listed once, with the periodic shifts
+(s_x L_x, s_y L_y, s_z L_z), s ∈ {−1, 0, 1} (int8; 0 along an open axis), that take x_j to
+the image nearest x_i, so that the force loop needs no minimum-image arithmetic.  Grain
+indices are int32, so that a pair takes 10 bytes (11 with z periodic).  Pairs of two
+immobile grains are left out.  The list stays valid while no grain has moved more than
+half the skin since the build.
+
+``lengths`` (3,) holds the periodic lengths [m] and ``periodic`` (3,) uint8 the flags
+(adem.Box.lengths, .periodic).  Along a periodic axis the cells tile [0, L); along an open
+one they cover the grains' range, with their number bounded so that a body flying apart
+costs at most about 2 cells per grain.
 """
 from __future__ import annotations
 
@@ -13,35 +19,34 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..geometry import nearest_image
+from ..geometry import grid_shape, nearest_image
 
 _nearest_image = njit(cache=True, inline="always")(nearest_image)
+_grid_shape = njit(cache=True)(grid_shape)
 
 
 @njit(cache=True, parallel=True)
-def wrap_positions(x, images, lx, ly):
-    """Fold x, y into [0, L) and count the crossings in ``images``."""
+def wrap_positions(x, images, lengths, periodic):
+    """Fold the periodic coordinates into [0, L) and count the crossings in ``images``."""
     for i in prange(x.shape[0]):
-        kx = math.floor(x[i, 0] / lx)
-        ky = math.floor(x[i, 1] / ly)
-        if kx != 0:
-            x[i, 0] -= kx * lx
-            images[i, 0] += kx
-            if x[i, 0] >= lx:  # round-off of a value just below 0
-                x[i, 0] -= lx
-                images[i, 0] += 1
-        if ky != 0:
-            x[i, 1] -= ky * ly
-            images[i, 1] += ky
-            if x[i, 1] >= ly:
-                x[i, 1] -= ly
-                images[i, 1] += 1
+        for a in range(3):
+            if not periodic[a]:
+                continue
+            length = lengths[a]
+            k = math.floor(x[i, a] / length)
+            if k != 0:
+                x[i, a] -= k * length
+                images[i, a] += k
+                if x[i, a] >= length:  # round-off of a value just below 0
+                    x[i, a] -= length
+                    images[i, a] += 1
 
 
 @njit(cache=True)
-def _axis_offsets(n):
-    """Neighbour-cell offsets along a periodic axis of n cells, each cell visited once."""
-    if n >= 3:
+def _axis_offsets(n, periodic):
+    """Neighbour-cell offsets along an axis of n cells: each cell visited once along a
+    periodic axis, −1, 0, 1 (bounds checked by the caller) along an open one."""
+    if n >= 3 or not periodic:
         return np.array([-1, 0, 1])
     if n == 2:
         return np.array([0, 1])
@@ -49,41 +54,48 @@ def _axis_offsets(n):
 
 
 @njit(cache=True)
-def _grid(x, radius, lx, ly, skin):
-    """Cells of at least 2 R_max + skin: counts (nx, ny, nz), lowest z and z cell size."""
-    n = x.shape[0]
-    cs = 2.0 * radius.max() + skin
-    nx = max(1, int(lx / cs))
-    ny = max(1, int(ly / cs))
-    z0 = x[:, 2].min()
-    zr = x[:, 2].max() - z0
-    nz = max(1, int(zr / cs))
-    nz = min(nz, max(1, 2 * n // (nx * ny) + 1))  # a flying-apart body: taller cells, bounded memory
-    cz = max(cs, zr / nz * (1.0 + 1e-12))
-    return nx, ny, nz, z0, cz
+def _grid(x, radius, lengths, periodic, skin):
+    """Cells of at least 2 R_max + skin: per axis (x, y, z) their count, origin and size
+    (engine/geometry.grid_shape) over the grains' range."""
+    lo = np.zeros(3)
+    hi = np.zeros(3)
+    for a in range(3):
+        if not periodic[a]:
+            lo[a] = x[:, a].min()
+            hi[a] = x[:, a].max()
+    return _grid_shape(lengths, periodic, lo, hi, x.shape[0], 2.0 * radius.max() + skin)
+
+
+@njit(cache=True, inline="always")
+def _cell_of(c, a, lengths, periodic, counts, origin, size):
+    """The cell index along axis a of coordinate c."""
+    if periodic[a]:
+        return min(int(c / lengths[a] * counts[a]), counts[a] - 1)
+    return min(int((c - origin[a]) / size[a]), counts[a] - 1)
 
 
 @njit(cache=True)
-def _cells(x, lx, ly, nx, ny, nz, z0, cz):
+def _cells(x, lengths, periodic, counts, origin, size):
     """Cell index of every grain, z-major: (iz ny + iy) nx + ix."""
     n = x.shape[0]
     cell = np.empty(n, np.int64)
     for i in range(n):
-        ix = min(int(x[i, 0] / lx * nx), nx - 1)
-        iy = min(int(x[i, 1] / ly * ny), ny - 1)
-        iz = min(int((x[i, 2] - z0) / cz), nz - 1)
-        cell[i] = (iz * ny + iy) * nx + ix
+        ix = _cell_of(x[i, 0], 0, lengths, periodic, counts, origin, size)
+        iy = _cell_of(x[i, 1], 1, lengths, periodic, counts, origin, size)
+        iz = _cell_of(x[i, 2], 2, lengths, periodic, counts, origin, size)
+        cell[i] = (iz * counts[1] + iy) * counts[0] + ix
     return cell
 
 
 @njit(cache=True)
-def _bin(x, lx, ly, nx, ny, nz, z0, cz):
+def _bin(x, lengths, periodic, counts, origin, size):
     n = x.shape[0]
-    cell = _cells(x, lx, ly, nx, ny, nz, z0, cz)
-    start = np.zeros(nx * ny * nz + 1, np.int64)
+    cell = _cells(x, lengths, periodic, counts, origin, size)
+    total = counts[0] * counts[1] * counts[2]
+    start = np.zeros(total + 1, np.int64)
     for i in range(n):
         start[cell[i] + 1] += 1
-    for c in range(nx * ny * nz):
+    for c in range(total):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
     items = np.empty(n, np.int64)
@@ -94,89 +106,107 @@ def _bin(x, lx, ly, nx, ny, nz, z0, cz):
 
 
 @njit(cache=True)
-def spatial_order(x, radius, lx, ly, skin):
+def spatial_order(x, radius, lengths, periodic, skin):
     """A stable permutation that lists the grains cell by cell (z-major), so that grains
     close in space are close in memory.  Positions must be wrapped."""
-    nx, ny, nz, z0, cz = _grid(x, radius, lx, ly, skin)
-    return np.argsort(_cells(x, lx, ly, nx, ny, nz, z0, cz), kind="mergesort")
+    counts, origin, size = _grid(x, radius, lengths, periodic, skin)
+    return np.argsort(_cells(x, lengths, periodic, counts, origin, size), kind="mergesort")
+
+
+@njit(cache=True, inline="always")
+def _neighbour_cell(i, o, a, periodic, counts):
+    """Cell i + o along axis a (wrapped if periodic), or −1 past an open axis's end."""
+    j = i + o
+    if periodic[a]:
+        return j % counts[a]
+    return j if 0 <= j < counts[a] else -1
 
 
 @njit(cache=True)
-def _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items, offx, offy,
-          out_j, out_sx, out_sy, pos):
+def _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, start, items, offx, offy, offz,
+          out_j, out_sx, out_sy, out_sz, pos):
     """Count (pos < 0) or write (pos ≥ 0) the partners j > i of grain i; returns the count."""
     c = cell[i]
+    nx = counts[0]
+    ny = counts[1]
     ix = c % nx
     iy = (c // nx) % ny
     iz = c // (nx * ny)
     count = 0
-    for dz in range(-1, 2):
-        jz = iz + dz
-        if jz < 0 or jz >= nz:
+    for oz in offz:
+        jz = _neighbour_cell(iz, oz, 2, periodic, counts)
+        if jz < 0:
             continue
         for ox in offx:
-            jx = (ix + ox) % nx
+            jx = _neighbour_cell(ix, ox, 0, periodic, counts)
+            if jx < 0:
+                continue
             for oy in offy:
-                jy = (iy + oy) % ny
+                jy = _neighbour_cell(iy, oy, 1, periodic, counts)
+                if jy < 0:
+                    continue
                 cc = (jz * ny + jy) * nx + jx
                 for k in range(start[cc], start[cc + 1]):
                     j = items[k]
                     if j <= i or (immobile[i] and immobile[j]):
                         continue
-                    sx, dx = _nearest_image(x[j, 0] - x[i, 0], lx)
-                    sy, dy = _nearest_image(x[j, 1] - x[i, 1], ly)
+                    dx = x[j, 0] - x[i, 0]
+                    dy = x[j, 1] - x[i, 1]
                     ddz = x[j, 2] - x[i, 2]
+                    sx = 0
+                    sy = 0
+                    sz = 0
+                    if periodic[0]:
+                        sx, dx = _nearest_image(dx, lengths[0])
+                    if periodic[1]:
+                        sy, dy = _nearest_image(dy, lengths[1])
+                    if periodic[2]:
+                        sz, ddz = _nearest_image(ddz, lengths[2])
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + ddz * ddz < cut * cut:
                         if pos >= 0:
                             out_j[pos + count] = j
                             out_sx[pos + count] = sx
                             out_sy[pos + count] = sy
+                            out_sz[pos + count] = sz
                         count += 1
     return count
 
 
 @njit(cache=True, parallel=True)
-def build_pairs(x, radius, immobile, lx, ly, skin):
+def build_pairs(x, radius, immobile, lengths, periodic, skin):
     """Half pair list of grains closer than R_i + R_j + skin.
 
-    Returns (pair_i, pair_j, shift_x, shift_y) sorted by i, then by cell traversal: int32
-    grain indices and int8 shifts in units of lx, ly.  Positions must already be wrapped
-    into [0, lx) × [0, ly).
+    Returns (pair_i, pair_j, shift_x, shift_y, shift_z) sorted by i, then by cell traversal:
+    int32 grain indices and int8 shifts in units of the periodic lengths.  Periodic
+    coordinates must already be wrapped into [0, L).
     """
     n = x.shape[0]
     if n >= 2 ** 31:
         raise ValueError("the pair list holds int32 grain indices: at most 2^31 − 1 grains")
-    nx, ny, nz, z0, cz = _grid(x, radius, lx, ly, skin)
-    cell, start, items = _bin(x, lx, ly, nx, ny, nz, z0, cz)
-    offx = _axis_offsets(nx)
-    offy = _axis_offsets(ny)
+    counts, origin, size = _grid(x, radius, lengths, periodic, skin)
+    cell, start, items = _bin(x, lengths, periodic, counts, origin, size)
+    offx = _axis_offsets(counts[0], periodic[0])
+    offy = _axis_offsets(counts[1], periodic[1])
+    offz = _axis_offsets(counts[2], periodic[2])
     dummy_i = np.empty(0, np.int32)
     dummy_s = np.empty(0, np.int8)
-    counts = np.empty(n + 1, np.int64)
-    counts[0] = 0
+    found = np.empty(n + 1, np.int64)
+    found[0] = 0
     for i in prange(n):
-        counts[i + 1] = _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items,
-                              offx, offy, dummy_i, dummy_s, dummy_s, -1)
+        found[i + 1] = _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, start, items, offx, offy,
+                             offz, dummy_i, dummy_s, dummy_s, dummy_s, -1)
     for i in range(n):
-        counts[i + 1] += counts[i]
-    npairs = counts[n]
+        found[i + 1] += found[i]
+    npairs = found[n]
     pj = np.empty(npairs, np.int32)
     sx = np.empty(npairs, np.int8)
     sy = np.empty(npairs, np.int8)
+    sz = np.empty(npairs, np.int8)
     pi = np.empty(npairs, np.int32)
     for i in prange(n):
-        _scan(i, x, radius, immobile, lx, ly, skin, nx, ny, nz, cell, start, items,
-              offx, offy, pj, sx, sy, counts[i])
-        for k in range(counts[i], counts[i + 1]):
+        _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, start, items, offx, offy, offz,
+              pj, sx, sy, sz, found[i])
+        for k in range(found[i], found[i + 1]):
             pi[k] = i
-    return pi, pj, sx, sy
-
-
-def check_box(lx: float, ly: float, radius_max: float, skin: float) -> None:
-    """The minimum image must be unique: both periodic lengths > 2 (2 R_max + skin)."""
-    cut = 2.0 * radius_max + skin
-    for name, length in (("lx", lx), ("ly", ly)):
-        if length <= 2.0 * cut:
-            raise ValueError(f"box.{name} = {length:.6g} m is too small for periodic neighbours: it must exceed "
-                             f"2 (2 R_max + skin) = {2 * cut:.6g} m")
+    return pi, pj, sx, sy, sz

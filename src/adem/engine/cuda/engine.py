@@ -20,6 +20,7 @@ from numba import cuda
 from ...model import contact
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, Engine
+from ..geometry import check_box, grid_shape, shifts_in_lengths
 from . import kernels as k
 
 BATCH = 64          # steps launched before the host reads the status flags
@@ -32,18 +33,6 @@ def _mirror(memory: np.ndarray) -> np.ndarray:
     out = np.array(memory, dtype=np.float32, copy=True)
     out[..., 1:7] *= -1.0
     return out
-
-
-def cell_grid(lx: float, ly: float, z_lo: float, z_hi: float, n: int, cell: float) -> tuple:
-    """Cells of at least ``cell`` [m] over a periodic lx × ly and the open z range of n
-    grains: (nx, ny, nz, z0, cz), nz bounded by 2n/(nx ny) + 1 for a flying-apart body
-    (as engine/cpu/neighbors._grid)."""
-    nx = max(1, int(lx / cell))
-    ny = max(1, int(ly / cell))
-    zr = z_hi - z_lo
-    nz = max(1, int(zr / cell))
-    nz = min(nz, max(1, 2 * n // (nx * ny) + 1))
-    return nx, ny, nz, z_lo, max(cell, zr / nz * (1.0 + 1e-12))
 
 
 class _Body:
@@ -84,16 +73,15 @@ class CudaEngine(Engine):
         self.bodies = []
         start = 0
         for state, _, _, _, params, _ in members:
-            for name, length in (("lx", state.box.lx), ("ly", state.box.ly)):
-                if length <= 2.0 * (2.0 * float(state.radii.max()) + skin):
-                    raise ValueError(f"box.{name} = {length:.6g} m is too small for periodic neighbours: it must "
-                                     f"exceed 2 (2 R_max + skin) = {2 * (2 * float(state.radii.max()) + skin):.6g} m")
+            check_box(state.box, float(state.radii.max()), skin)
             self.bodies.append(_Body(state, params, start))
             start += len(state)
         self.n = start
         self.offsets = np.array([b.start for b in self.bodies] + [self.n], dtype=np.int64)
         self._d_offsets = cuda.to_device(self.offsets)
-        self._d_box = cuda.to_device(np.array([[b.box.lx, b.box.ly] for b in self.bodies]))
+        self._lengths = np.array([b.box.lengths for b in self.bodies])
+        self._d_box = cuda.to_device(self._lengths)
+        self._d_periodic = cuda.to_device(np.array([b.box.periodic for b in self.bodies], dtype=np.uint8))
         self._d_params = cuda.to_device(np.array([b.params for b in self.bodies]))
         self._gate = cuda.to_device(np.zeros(2 * BATCH + 2, np.int32))
         self._flags = cuda.to_device(np.zeros(2 * BATCH + 2, np.int32))
@@ -188,29 +176,29 @@ class CudaEngine(Engine):
         shape = k.launch_shape(n)
         if close:
             k.close_pairs[shape](n, self.dt, self._x, self._v, self._w, self._radius, self._body,
-                                             self._d_box, self._d_params, self._nbr, self._nsx, self._nsy,
+                                             self._d_box, self._d_params, self._nbr, self._nsx, self._nsy, self._nsz,
                                              self._ncount, self._memory, self._part)
-        k.wrap[shape](n, self._x, self._images, self._body, self._d_box)
+        k.wrap[shape](n, self._x, self._images, self._body, self._d_box, self._d_periodic)
         nb = len(self.bodies)
-        z_lo = cuda.to_device(np.full(nb, np.inf))
-        z_hi = cuda.to_device(np.full(nb, -np.inf))
-        k.z_range[shape](n, self._x, self._body, z_lo, z_hi)
-        lo, hi = z_lo.copy_to_host(), z_hi.copy_to_host()
+        d_lo = cuda.to_device(np.full((nb, 3), np.inf))
+        d_hi = cuda.to_device(np.full((nb, 3), -np.inf))
+        k.bounds[shape](n, self._x, self._body, d_lo, d_hi)
+        lo, hi = d_lo.copy_to_host(), d_hi.copy_to_host()
         grid = np.zeros((nb, 4), np.int64)
-        fgrid = np.zeros((nb, 4))
+        fgrid = np.zeros((nb, 6))
         first = 0
         for b, body in enumerate(self.bodies):
-            nx, ny, nz, z0, cz = cell_grid(body.box.lx, body.box.ly, lo[b], hi[b], body.stop - body.start,
-                                           2.0 * body.r_max + self.skin)
-            grid[b] = (nx, ny, nz, first)
-            fgrid[b] = (z0, cz, body.box.lx, body.box.ly)
-            first += nx * ny * nz
+            counts, origin, size = grid_shape(body.box.lengths, body.box.periodic, lo[b], hi[b],
+                                              body.stop - body.start, 2.0 * body.r_max + self.skin)
+            grid[b] = (*counts, first)
+            fgrid[b] = (*origin, *size)
+            first += int(np.prod(counts))
         d_grid, d_fgrid = cuda.to_device(grid), cuda.to_device(fgrid)
         cell = cuda.device_array(n, np.int64)
-        counts = cuda.to_device(np.zeros(first, np.int64))
-        k.bin_count[shape](n, self._x, self._body, d_grid, d_fgrid, cell, counts)
+        per_cell = cuda.to_device(np.zeros(first, np.int64))
+        k.bin_count[shape](n, self._x, self._body, self._d_box, self._d_periodic, d_grid, d_fgrid, cell, per_cell)
         start = np.zeros(first + 1, np.int64)
-        np.cumsum(counts.copy_to_host(), out=start[1:])
+        np.cumsum(per_cell.copy_to_host(), out=start[1:])
         d_start = cuda.to_device(start)
         items = cuda.device_array(n, np.int64)
         k.bin_fill[shape](n, cell, d_start, cuda.to_device(np.zeros(first, np.int64)), items)
@@ -219,11 +207,12 @@ class CudaEngine(Engine):
             self._nbr = cuda.device_array((self.slots, n), np.int32)
             self._nsx = cuda.device_array((self.slots, n), np.int8)
             self._nsy = cuda.device_array((self.slots, n), np.int8)
+            self._nsz = cuda.device_array((self.slots, n), np.int8)
             self._ncount = cuda.device_array(n, np.int32)
             overflow = cuda.to_device(np.zeros(1, np.int64))
-            k.neighbours[shape](n, self._x, self._radius, self._immobile, self._body, self._d_box, d_grid,
-                                            d_fgrid, d_start, items, self.skin, self._nbr, self._nsx, self._nsy,
-                                            self._ncount, overflow)
+            k.neighbours[shape](n, self._x, self._radius, self._immobile, self._body, self._d_box, self._d_periodic,
+                                d_grid, d_fgrid, d_start, items, self.skin, self._nbr, self._nsx, self._nsy, self._nsz,
+                                self._ncount, overflow)
             most = int(overflow.copy_to_host()[0])
             if most == 0:
                 break
@@ -239,16 +228,16 @@ class CudaEngine(Engine):
         self._changed()
 
     def _half_list(self) -> tuple:
-        """The listed pairs once, i < j (device order = the user's), sorted by i, with j's
-        shifts in box lengths, and the slot (k, i) of each."""
+        """The listed pairs once, i < j (device order = the user's), sorted by i: (i, j, j's
+        shifts in box lengths (pairs, 3), the slot k of each)."""
         nbr, count = self._nbr.copy_to_host(), self._ncount.copy_to_host()
         slot = np.arange(nbr.shape[0])[:, None]
         valid = slot < count[None, :]
         ks, iis = np.nonzero(valid & (nbr > np.arange(self.n)[None, :]))
         order = np.lexsort((ks, iis))
         ks, iis = ks[order], iis[order]
-        sx, sy = self._nsx.copy_to_host(), self._nsy.copy_to_host()
-        return iis.astype(np.int32), nbr[ks, iis], sx[ks, iis], sy[ks, iis], ks
+        shifts = np.stack([t.copy_to_host()[ks, iis] for t in (self._nsx, self._nsy, self._nsz)], axis=1)
+        return iis.astype(np.int32), nbr[ks, iis], shifts, ks
 
     def _start_loads(self) -> None:
         """Friction norms and the first stability loads (as the CPU engine: contact.py)."""
@@ -257,26 +246,24 @@ class CudaEngine(Engine):
         radii = self._seen["radii"]
         self.norm = math.sqrt(self.dt) * contact.grain_damping_norm(self.inv_m, self.inv_i, radii,
                                                                    params[:, 5], params[:, 6], params[:, 7])
-        pi, pj, sx, sy, _ = self._half_list()
-        touching = self._overlaps(pi, pj, sx, sy) > 0.0
+        pi, pj, shifts, _ = self._half_list()
+        touching = self._overlaps(pi, pj, shifts) > 0.0
         load = contact.stability_loads(self.norm, pi[touching], pj[touching])
         self._norm = cuda.to_device(self.norm)
         self._load = cuda.to_device(load)
         self._load_new = cuda.to_device(load)
 
-    def _overlaps(self, pi, pj, sx, sy) -> np.ndarray:
-        """δ = R_i + R_j − |x_j + s L − x_i| of the pairs (pi, pj) with j's shifts s [m] (NumPy)."""
+    def _overlaps(self, pi, pj, shifts) -> np.ndarray:
+        """δ = R_i + R_j − |x_j + s L − x_i| of the pairs (pi, pj) with j's shifts s (pairs, 3)
+        [box lengths] (NumPy)."""
         x = self._x.copy_to_host().T
-        box = np.array([[b.box.lx, b.box.ly] for b in self.bodies])[np.searchsorted(self.offsets, pi, "right") - 1]
-        d = x[pj] - x[pi]
-        d[:, 0] += sx * box[:, 0]
-        d[:, 1] += sy * box[:, 1]
+        d = x[pj] - x[pi] + shifts * self._lengths[np.searchsorted(self.offsets, pi, "right") - 1]
         radii = self._seen["radii"]
         return radii[pi] + radii[pj] - np.linalg.norm(d, axis=1)
 
     def pair_overlaps(self, body: int = 0) -> tuple:
-        pi, pj, sx, sy, _ = self._half_list()
-        overlap = self._overlaps(pi, pj, sx, sy)
+        pi, pj, shifts, _ = self._half_list()
+        overlap = self._overlaps(pi, pj, shifts)
         a, z = self._member(body)
         keep = (pi >= a) & (pi < z)
         return pi[keep] - a, pj[keep] - a, overlap[keep]
@@ -298,7 +285,8 @@ class CudaEngine(Engine):
                 k.forces[shape](q, self._gate, self._flags, n, self.dt if kind == "forces" else 0.0,
                                             self._x, self._v, self._w, self._f, self._t, self._f_ext, self._radius,
                                             self._immobile, self._body, self._d_box, self._d_params, self._nbr,
-                                            self._nsx, self._nsy, self._ncount, self._memory, self._norm, self._load,
+                                            self._nsx, self._nsy, self._nsz, self._ncount, self._memory, self._norm,
+                                            self._load,
                                             self._load_new, self._part, self.max_overlap)
             else:
                 second = kind in ("finish", "final")
@@ -363,7 +351,7 @@ class CudaEngine(Engine):
 
     # ------------------------------------------------------------------ snapshots and checkpoints
     _DEVICE_STATE = ("_x", "_v", "_w", "_f", "_t", "_images", "_load", "_load_new", "_x_ref", "_part", "_nbr",
-                     "_nsx", "_nsy", "_ncount", "_memory")
+                     "_nsx", "_nsy", "_nsz", "_ncount", "_memory")
 
     def snapshot(self) -> dict:
         snap = {"rebuilds": self.rebuilds, "slots": self.slots}
@@ -382,33 +370,35 @@ class CudaEngine(Engine):
 
     def checkpoint(self, body: int = 0) -> tuple[dict, dict]:
         a, z = self._member(body)
-        pi, pj, sx, sy, ks = self._half_list()
+        pi, pj, shifts, ks = self._half_list()
         keep = (pi >= a) & (pi < z)
         memory = self._memory.copy_to_host()[:, ks[keep], pi[keep]].T
-        lx, ly = self.bodies[body].box.lx, self.bodies[body].box.ly
+        metres = shifts[keep] * self._lengths[body]
         arrays = {"acc": self.accumulators(body), "x_ref": self._x_ref.copy_to_host()[:, a:z].T.copy(),
                   "order": np.arange(z - a), "pair_memory": memory.astype(np.float32),
                   "stability_load": self.stability_loads(body), "pair_i": pi[keep] - a, "pair_j": pj[keep] - a,
-                  "shift_x": sx[keep] * lx, "shift_y": sy[keep] * ly}
+                  "shift_x": metres[:, 0], "shift_y": metres[:, 1]}
+        if self.bodies[body].box.periodic[2]:
+            arrays["shift_z"] = metres[:, 2]
         return arrays, {"rebuilds": self.rebuilds}
 
     def _restore_checkpoints(self, checkpoints) -> None:
         """Continue saved runs (of either backend) on their saved pair lists: each half
         list becomes the full table, each pair's memory mirrored for its second grain."""
-        rows, cols, shx, shy, mem = [], [], [], [], []
+        rows, cols, shifts, mem = [], [], [], []
         x_ref = np.empty((self.n, 3))
         load = np.empty(self.n)
         part = np.zeros((k.N_PART, self.n))
         for body, ck in zip(self.bodies, checkpoints):
             order = np.asarray(ck["order"], dtype=np.int64) + body.start
             i, j = order[ck["pair_i"]], order[ck["pair_j"]]
-            sx = np.rint(ck["shift_x"] / body.box.lx).astype(np.int8)
-            sy = np.rint(ck["shift_y"] / body.box.ly).astype(np.int8)
+            lengths = body.box.lengths
+            s = np.stack([shifts_in_lengths(ck.get(name, np.zeros(len(i))), length)
+                          for name, length in zip(("shift_x", "shift_y", "shift_z"), lengths)], axis=1)
             table = np.asarray(ck["pair_memory"], dtype=np.float32)
             rows += [i, j]
             cols += [j, i]
-            shx += [sx, -sx]
-            shy += [sy, -sy]
+            shifts += [s, -s]
             mem += [table, _mirror(table)]
             x_ref[order] = ck["x_ref"]
             load[order] = ck["stability_load"]
@@ -421,16 +411,14 @@ class CudaEngine(Engine):
         self.slots = max(self.slots, 8 * ((int(counts.max(initial=0)) * 5 // 4 + 7) // 8))
         slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
         nbr = np.zeros((self.slots, self.n), np.int32)
-        nsx = np.zeros((self.slots, self.n), np.int8)
-        nsy = np.zeros((self.slots, self.n), np.int8)
+        table_shifts = np.zeros((3, self.slots, self.n), np.int8)
         memory = np.zeros((contact.N_MEMORY, self.slots, self.n), np.float32)
         r = rows[by_row]
         nbr[slot, r] = cols[by_row]
-        nsx[slot, r] = np.concatenate(shx)[by_row]
-        nsy[slot, r] = np.concatenate(shy)[by_row]
+        table_shifts[:, slot, r] = np.concatenate(shifts)[by_row].T
         memory[:, slot, r] = np.concatenate(mem)[by_row].T
         dev = cuda.to_device
-        self._nbr, self._nsx, self._nsy = dev(nbr), dev(nsx), dev(nsy)
+        self._nbr, self._nsx, self._nsy, self._nsz = dev(nbr), *(dev(t) for t in table_shifts)
         self._ncount, self._memory = dev(counts.astype(np.int32)), dev(memory)
         self._x_ref = dev(np.ascontiguousarray(x_ref.T))
         self._part = dev(part)

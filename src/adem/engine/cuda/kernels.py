@@ -12,7 +12,7 @@ side of its lower index.
 
 Arrays are structure-of-arrays: x[k, i] (k = 0, 1, 2), neighbour tables nbr[slot, i].
 Grains of all bodies are concatenated; ``body[i]`` names grain i's body, whose periodic
-lengths are box[b] and whose law parameters are params[b].
+lengths are box[b] (x, y, z; 0 along an open axis) and whose law parameters are params[b].
 
 Every kernel of a batch of steps is gated: kernel q runs only if no kernel before it
 raised a status (flags[q'] ≠ 0, q' < q), so the host can launch many steps and read one
@@ -80,17 +80,20 @@ def _gate(q, gate, flags, i, n):
 
 
 @cuda.jit(device=True)
-def _separation(x, i, j, sx, sy, lx, ly):
-    """x_j − x_i with j's periodic shift (sx, sy) [box lengths], computed from the lower
-    index as the CPU engine does ((x_j + s L) − x_i), negated for the higher one."""
+def _separation(x, i, j, k, nsx, nsy, nsz, box, b):
+    """x_j − x_i of slot k of grain i with j's periodic shifts [box lengths], computed from
+    the lower index as the CPU engine does ((x_j + s L) − x_i), negated for the higher one."""
+    sx = nsx[k, i] * box[b, 0]
+    sy = nsy[k, i] * box[b, 1]
+    sz = nsz[k, i] * box[b, 2]
     if i < j:
-        return (x[0, j] + sx * lx - x[0, i], x[1, j] + sy * ly - x[1, i], x[2, j] - x[2, i])
-    return (-(x[0, i] - sx * lx - x[0, j]), -(x[1, i] - sy * ly - x[1, j]), -(x[2, i] - x[2, j]))
+        return (x[0, j] + sx - x[0, i], x[1, j] + sy - x[1, i], x[2, j] + sz - x[2, i])
+    return (-(x[0, i] - sx - x[0, j]), -(x[1, i] - sy - x[1, j]), -(x[2, i] - sz - x[2, j]))
 
 
 @cuda.jit
 def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, body, box, params, nbr, nsx, nsy,
-           ncount, memory, norm, load, load_new, part, overlap_limit):
+           nsz, ncount, memory, norm, load, load_new, part, overlap_limit):
     """Forces and torques on every grain from its neighbour list into f, t (from f_ext);
     the pairs' memory updated in place (each slot is its grain's own); the next stability
     loads into load_new; the per-grain accumulators; UNSTABLE_OVERLAP raised if an overlap
@@ -99,8 +102,6 @@ def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, b
     if not _gate(q, gate, flags, i, n):
         return
     b = body[i]
-    lx = box[b, 0]
-    ly = box[b, 1]
     p = params[b]
     ri = radius[i]
     fx = 0.0
@@ -121,7 +122,7 @@ def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, b
     excess = False
     for k in range(ncount[i]):
         j = nbr[k, i]
-        dx, dy, dz = _separation(x, i, j, nsx[k, i], nsy[k, i], lx, ly)
+        dx, dy, dz = _separation(x, i, j, k, nsx, nsy, nsz, box, b)
         r = _pair(dx, dy, dz, ri, radius[j], v[0, i], v[1, i], v[2, i], v[0, j], v[1, j], v[2, j],
                   w[0, i], w[1, i], w[2, i], w[0, j], w[1, j], w[2, j], p,
                   (memory[0, k, i], memory[1, k, i], memory[2, k, i], memory[3, k, i], memory[4, k, i],
@@ -210,7 +211,7 @@ def integrate(q, gate, flags, n, dt, second_half, first_half, x, v, w, f, t, inv
 
 
 @cuda.jit
-def close_pairs(n, dt, x, v, w, radius, body, box, params, nbr, nsx, nsy, ncount, memory, part):
+def close_pairs(n, dt, x, v, w, radius, body, box, params, nbr, nsx, nsy, nsz, ncount, memory, part):
     """Book the second half of the last dissipated work of every listed pair (on its lower
     index's side) before the list is replaced (adem.model.contact.closing_power)."""
     i = cuda.grid(1)
@@ -221,7 +222,7 @@ def close_pairs(n, dt, x, v, w, radius, body, box, params, nbr, nsx, nsy, ncount
     for k in range(ncount[i]):
         j = nbr[k, i]
         if i < j:
-            dx, dy, dz = _separation(x, i, j, nsx[k, i], nsy[k, i], box[b, 0], box[b, 1])
+            dx, dy, dz = _separation(x, i, j, k, nsx, nsy, nsz, box, b)
             pw = _closing(dx, dy, dz, radius[i], radius[j], v[0, i], v[1, i], v[2, i], v[0, j], v[1, j], v[2, j],
                           w[0, i], w[1, i], w[2, i], w[0, j], w[1, j], w[2, j], p,
                           (memory[0, k, i], memory[1, k, i], memory[2, k, i], memory[3, k, i], memory[4, k, i],
@@ -266,13 +267,16 @@ def reduce(offsets, values, out):
 
 # ---------------------------------------------------------------------- neighbour list
 @cuda.jit
-def wrap(n, x, images, body, box):
-    """Fold x, y into [0, L) of the grain's body and count the crossings in images."""
+def wrap(n, x, images, body, box, periodic):
+    """Fold the periodic coordinates into [0, L) of the grain's body and count the
+    crossings in images."""
     i = cuda.grid(1)
     if i >= n:
         return
     b = body[i]
-    for k in range(2):
+    for k in range(3):
+        if periodic[b, k] == 0:
+            continue
         length = box[b, k]
         c = math.floor(x[k, i] / length)
         if c != 0:
@@ -284,38 +288,43 @@ def wrap(n, x, images, body, box):
 
 
 @cuda.jit
-def z_range(n, x, body, z_lo, z_hi):
-    """Lowest and highest z per body (atomic min / max: exact in any order)."""
+def bounds(n, x, body, lo, hi):
+    """Lowest and highest coordinate per body and axis (atomic min / max: exact in any order)."""
     i = cuda.grid(1)
     if i < n:
-        cuda.atomic.min(z_lo, body[i], x[2, i])
-        cuda.atomic.max(z_hi, body[i], x[2, i])
+        b = body[i]
+        for k in range(3):
+            cuda.atomic.min(lo, (b, k), x[k, i])
+            cuda.atomic.max(hi, (b, k), x[k, i])
 
 
 @cuda.jit(device=True)
-def _cell(x, i, b, grid, fgrid):
-    """(ix, iy, iz) of grain i in its body's grid: grid[b] = (nx, ny, nz, first cell),
-    fgrid[b] = (lowest z, z cell size, lx, ly) [m]."""
-    nx = grid[b, 0]
-    ny = grid[b, 1]
-    ix = min(int(x[0, i] / fgrid[b, 2] * nx), nx - 1)
-    iy = min(int(x[1, i] / fgrid[b, 3] * ny), ny - 1)
-    iz = min(int((x[2, i] - fgrid[b, 0]) / fgrid[b, 1]), grid[b, 2] - 1)
-    return ix, iy, iz
+def _cell_of(c, k, b, box, periodic, counts, fgrid):
+    """The cell along axis k of coordinate c in body b's grid: counts[b] = (nx, ny, nz,
+    first cell), fgrid[b] = (origin (3), size (3)) [m]."""
+    if periodic[b, k] != 0:
+        return min(int(c / box[b, k] * counts[b, k]), counts[b, k] - 1)
+    return min(int((c - fgrid[b, k]) / fgrid[b, 3 + k]), counts[b, k] - 1)
+
+
+@cuda.jit(device=True)
+def _cell(x, i, b, box, periodic, counts, fgrid):
+    return (_cell_of(x[0, i], 0, b, box, periodic, counts, fgrid), _cell_of(x[1, i], 1, b, box, periodic, counts, fgrid),
+            _cell_of(x[2, i], 2, b, box, periodic, counts, fgrid))
 
 
 @cuda.jit
-def bin_count(n, x, body, grid, fgrid, cell, counts):
+def bin_count(n, x, body, box, periodic, counts, fgrid, cell, per_cell):
     """Each grain's cell (z-major within its body, bodies one after another) and the
     number of grains per cell."""
     i = cuda.grid(1)
     if i >= n:
         return
     b = body[i]
-    ix, iy, iz = _cell(x, i, b, grid, fgrid)
-    c = grid[b, 3] + (iz * grid[b, 1] + iy) * grid[b, 0] + ix
+    ix, iy, iz = _cell(x, i, b, box, periodic, counts, fgrid)
+    c = counts[b, 3] + (iz * counts[b, 1] + iy) * counts[b, 0] + ix
     cell[i] = c
-    cuda.atomic.add(counts, c, 1)
+    cuda.atomic.add(per_cell, c, 1)
 
 
 @cuda.jit
@@ -343,49 +352,82 @@ def bin_sort(n_cells, start, items):
         items[k + 1] = key
 
 
+@cuda.jit(device=True)
+def _offsets(n, periodic):
+    """The first and last neighbour-cell offset along an axis of n cells (each cell once
+    along a periodic axis; −1 … 1 along an open one, bounds checked by the caller)."""
+    if n >= 3 or not periodic:
+        return -1, 1
+    return 0, (1 if n == 2 else 0)
+
+
+@cuda.jit(device=True)
+def _neighbour_cell(i, o, n, periodic):
+    j = i + o
+    if periodic:
+        return j % n
+    return j if 0 <= j < n else -1
+
+
 @cuda.jit
-def neighbours(n, x, radius, immobile, body, box, grid, fgrid, start, items, skin, nbr, nsx, nsy, ncount, overflow):
+def neighbours(n, x, radius, immobile, body, box, periodic, counts, fgrid, start, items, skin, nbr, nsx, nsy, nsz,
+               ncount, overflow):
     """Every grain's partners within R_i + R_j + skin (both grains immobile: left out), in
-    cell order and ascending index within a cell, with j's periodic shift in box lengths;
-    a grain with more partners than slots raises ``overflow`` to its count."""
+    the CPU engine's cell order (z, x, y offsets) and ascending index within a cell, with
+    j's periodic shifts in box lengths; a grain with more partners than slots raises
+    ``overflow`` to its count."""
     i = cuda.grid(1)
     if i >= n:
         return
     b = body[i]
-    lx = box[b, 0]
-    ly = box[b, 1]
-    nx = grid[b, 0]
-    ny = grid[b, 1]
-    nz = grid[b, 2]
-    ix, iy, iz = _cell(x, i, b, grid, fgrid)
-    ox0 = -1 if nx >= 3 else 0
-    ox1 = 1 if nx >= 2 else 0
-    oy0 = -1 if ny >= 3 else 0
-    oy1 = 1 if ny >= 2 else 0
+    nx = counts[b, 0]
+    ny = counts[b, 1]
+    nz = counts[b, 2]
+    px = periodic[b, 0] != 0
+    py = periodic[b, 1] != 0
+    pz = periodic[b, 2] != 0
+    ix, iy, iz = _cell(x, i, b, box, periodic, counts, fgrid)
+    ox0, ox1 = _offsets(nx, px)
+    oy0, oy1 = _offsets(ny, py)
+    oz0, oz1 = _offsets(nz, pz)
     slots = nbr.shape[0]
     count = 0
-    for dz in range(-1, 2):
-        jz = iz + dz
-        if jz < 0 or jz >= nz:
+    for oz in range(oz0, oz1 + 1):
+        jz = _neighbour_cell(iz, oz, nz, pz)
+        if jz < 0:
             continue
         for ox in range(ox0, ox1 + 1):
-            jx = (ix + ox) % nx
+            jx = _neighbour_cell(ix, ox, nx, px)
+            if jx < 0:
+                continue
             for oy in range(oy0, oy1 + 1):
-                jy = (iy + oy) % ny
-                cc = grid[b, 3] + (jz * ny + jy) * nx + jx
+                jy = _neighbour_cell(iy, oy, ny, py)
+                if jy < 0:
+                    continue
+                cc = counts[b, 3] + (jz * ny + jy) * nx + jx
                 for a in range(start[cc], start[cc + 1]):
                     j = items[a]
                     if j == i or (immobile[i] != 0 and immobile[j] != 0):
                         continue
-                    sx, dx = _nearest_image(x[0, j] - x[0, i], lx)
-                    sy, dy = _nearest_image(x[1, j] - x[1, i], ly)
+                    dx = x[0, j] - x[0, i]
+                    dy = x[1, j] - x[1, i]
                     ddz = x[2, j] - x[2, i]
+                    sx = 0
+                    sy = 0
+                    sz = 0
+                    if px:
+                        sx, dx = _nearest_image(dx, box[b, 0])
+                    if py:
+                        sy, dy = _nearest_image(dy, box[b, 1])
+                    if pz:
+                        sz, ddz = _nearest_image(ddz, box[b, 2])
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + ddz * ddz < cut * cut:
                         if count < slots:
                             nbr[count, i] = j
                             nsx[count, i] = sx
                             nsy[count, i] = sy
+                            nsz[count, i] = sz
                         count += 1
     ncount[i] = min(count, slots)
     if count > slots:
