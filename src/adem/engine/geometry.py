@@ -1,5 +1,7 @@
 """Scalar geometry shared by the backends' neighbour lists (compiled by each: Numba CPU
 and numba-cuda device functions, or run on the host)."""
+import math
+
 import numpy as np
 
 
@@ -13,6 +15,18 @@ def nearest_image(d, length):
     elif d < -0.5 * length:
         s = 1
     return s, d + s * length
+
+
+def wrap_coordinate(c, length):
+    """(c folded into [0, length), the number of lengths taken off): a periodic coordinate
+    and its image crossings [m, 1]."""
+    k = math.floor(c / length)
+    if k != 0:
+        c -= k * length
+        if c >= length:  # round-off of a value just below 0
+            c -= length
+            k += 1
+    return c, k
 
 
 def grid_shape(lengths, periodic, lo, hi, n, cell):

@@ -14,15 +14,14 @@ costs at most about 2 cells per grain.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
-from ..geometry import grid_shape, nearest_image
+from ..geometry import grid_shape, nearest_image, wrap_coordinate
 
 _nearest_image = njit(cache=True, inline="always")(nearest_image)
 _grid_shape = njit(cache=True)(grid_shape)
+_wrap_coordinate = njit(cache=True, inline="always")(wrap_coordinate)
 
 
 @njit(cache=True, parallel=True)
@@ -32,14 +31,8 @@ def wrap_positions(x, images, lengths, periodic):
         for a in range(3):
             if not periodic[a]:
                 continue
-            length = lengths[a]
-            k = math.floor(x[i, a] / length)
-            if k != 0:
-                x[i, a] -= k * length
-                images[i, a] += k
-                if x[i, a] >= length:  # round-off of a value just below 0
-                    x[i, a] -= length
-                    images[i, a] += 1
+            x[i, a], k = _wrap_coordinate(x[i, a], lengths[a])
+            images[i, a] += k
 
 
 @njit(cache=True)

@@ -25,14 +25,13 @@ contact force on the grain if it is a wall grain [N], 9 contacts, 10 largest ove
 """
 from __future__ import annotations
 
-import math
 import types
 
 from numba import config, cuda
 
 from ...model import contact
 from ..base import NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
-from ..geometry import nearest_image
+from ..geometry import nearest_image, wrap_coordinate
 
 # Numba's CUDA simulator runs every thread of a block as a Python thread: small blocks there
 SIMULATOR = bool(config.ENABLE_CUDASIM)
@@ -60,6 +59,7 @@ def _device_law() -> dict:
 
 law = _device_law()
 _nearest_image = cuda.jit(device=True)(nearest_image)
+_wrap_coordinate = cuda.jit(device=True)(wrap_coordinate)
 _pair = law["pair_interaction"]
 _closing = law["closing_power"]
 
@@ -277,14 +277,8 @@ def wrap(n, x, images, body, box, periodic):
     for k in range(3):
         if periodic[b, k] == 0:
             continue
-        length = box[b, k]
-        c = math.floor(x[k, i] / length)
-        if c != 0:
-            x[k, i] -= c * length
-            images[k, i] += c
-            if x[k, i] >= length:  # round-off of a value just below 0
-                x[k, i] -= length
-                images[k, i] += 1
+        x[k, i], c = _wrap_coordinate(x[k, i], box[b, k])
+        images[k, i] += c
 
 
 @cuda.jit
