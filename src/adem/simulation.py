@@ -242,6 +242,30 @@ class Simulation:
         return {"step": self.step, "time": self.time,
                 **base.observables(self.engine.accumulators(), self.engine.kinetic_energies())}
 
+    def contact_forces(self) -> tuple:
+        """(i, j, r_ij [m], F_ij [N]) of every contact of the last force evaluation: grain
+        indices of ``state``, the branch x_j − x_i and the force on j from i
+        (adem.engine.base.contact_forces)."""
+        arrays, _ = self.engine.checkpoint()
+        return base.contact_forces(self.state.positions, self.state.radii, arrays, self.params)
+
+    def stress(self, volume: float | None = None, select=None):
+        """The stress tensor of the grains (adem.analysis.compression.Stress, tension
+        positive, P = −tr σ / 3): the virial of the contact forces plus the kinetic part
+        Σ m v ⊗ v, over ``volume`` [m³] (default: the box's, if periodic in x, y and z).
+        ``select``: a boolean mask of the grains whose kinetic part counts (default the
+        mobile ones)."""
+        from .analysis.compression import stress_tensor
+
+        box = self.state.box
+        if volume is None:
+            if not all(box.periodic):
+                raise ValueError("stress: give the volume [m³] of a box that is not periodic in x, y and z")
+            volume = box.lx * box.ly * box.lz
+        _, _, r, force = self.contact_forces()
+        keep = ~self.state.immobile if select is None else np.asarray(select, dtype=bool)
+        return stress_tensor(r, force, float(volume), self.state.masses[keep], self.state.velocities[keep])
+
     # ------------------------------------------------------------------ checkpoints
     def save(self, path) -> None:
         """Write the complete state (enough to continue bitwise identically on the same

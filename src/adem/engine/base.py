@@ -111,6 +111,37 @@ class Engine(abc.ABC):
         are CHECKPOINT_ARRAYS."""
 
 
+def contact_forces(positions: np.ndarray, radii: np.ndarray, arrays: dict, params) -> tuple:
+    """The contacts of an engine's last force evaluation: (i, j, r_ij, F_ij) with grain
+    indices in the user's order, the branch r_ij = x_j − x_i (with the pair's periodic
+    shift) [m] and the force F_ij on j from i [N] (adhesion included), for every listed pair
+    in contact (δ > 0).
+
+    Made from an engine's checkpoint ``arrays`` (its pair list and pair memory) and the
+    positions, which have not moved since that evaluation: the elastic and adhesive normal
+    force from the overlap (adem.model.contact), the normal damping f_damp and the sliding
+    force F_t from the pair memory (float32: relative rounding 6e-8 of those two parts).
+    Both backends, the same code."""
+    from ..model import contact
+
+    order = np.asarray(arrays["order"], dtype=np.int64)
+    i, j = order[arrays["pair_i"]], order[arrays["pair_j"]]
+    shifts = np.stack([arrays["shift_x"], arrays["shift_y"], arrays.get("shift_z", np.zeros(len(i)))], axis=1)
+    r = positions[j] + shifts - positions[i]
+    d = np.linalg.norm(r, axis=1)
+    delta = radii[i] + radii[j] - d
+    touching = delta > 0.0
+    i, j, r, d, delta = i[touching], j[touching], r[touching], d[touching], delta[touching]
+    memory = np.asarray(arrays["pair_memory"], dtype=np.float64)[touching]
+    r_red = contact.reduced_radius(radii[i], radii[j])
+    a = np.sqrt(r_red * delta)
+    f_el, _ = contact.normal_force(delta, 0.0, a, params[0], params[2])
+    f_n = f_el + memory[:, 0] - contact.pull_off_force(r_red, params[3])
+    n = r / d[:, None]
+    force = f_n[:, None] * n + memory[:, 1:4]   # on j: +F_n n, and −F_t,i = memory[1:4]
+    return i, j, r, force
+
+
 def observables(acc: np.ndarray, kinetic: tuple[float, float]) -> dict:
     """Energies [J], contact statistics and the wall force [N] from an engine's
     accumulators and its kinetic energies (translational, rotational) [J]."""
