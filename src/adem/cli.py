@@ -121,8 +121,9 @@ def _cmd_study(args) -> None:
 
 
 def _summary(run_dir: str, results: dict) -> None:
-    keys = ("n_grains", "length_ratio", "filling_initial", "filling_final", "fragment_fraction", "held_together",
-            "settled", "simulated_time", "steps", "grain_steps_per_second")
+    keys = ("outcome", "n_grains", "length_ratio", "filling_initial", "filling_final", "fragment_fraction",
+            "held_together", "n_fragments", "largest_fraction", "growth_efficiency", "restitution", "filling_largest",
+            "settled", "outcome_final", "simulated_time", "steps", "grain_steps_per_second")
     for k in keys:
         if k in results:
             print(f"{k:>24}: {results[k]}")

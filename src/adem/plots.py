@@ -126,13 +126,22 @@ def snapshots(frames: list, v_impact: float):
     return fig
 
 
-def energy_budget(series: dict):
-    """Kinetic, elastic, adhesive and dissipated energies, and their sum, against time."""
+def energy_budget(series: dict, kinetic_offset: float = 0.0, split_kinetic: bool = False):
+    """Kinetic, elastic, adhesive and dissipated energies, and their sum, against time.
+
+    kinetic_offset [J] is taken off the (translational) kinetic energy: ½ M V_cm² gives it
+    in the centre-of-mass frame;  split_kinetic draws the translational and rotational
+    parts apart."""
     fig, ax = plt.subplots(figsize=(7, 4))
     t = series["time"] * 1e6
     e0 = series["total_energy"][0]
-    kinetic = series["kinetic_translational"] + series["kinetic_rotational"]
-    ax.plot(t, kinetic, label="kinetic")
+    kinetic = series["kinetic_translational"] + series["kinetic_rotational"] - kinetic_offset
+    frame = " (centre-of-mass frame)" if kinetic_offset else ""
+    if split_kinetic:
+        ax.plot(t, series["kinetic_translational"] - kinetic_offset, label=f"kinetic, translational{frame}")
+        ax.plot(t, series["kinetic_rotational"], label="kinetic, rotational")
+    else:
+        ax.plot(t, kinetic, label=f"kinetic{frame}")
     ax.plot(t, series["elastic"] - series["elastic"][0], label="elastic − initial")
     ax.plot(t, series["adhesive"] - series["adhesive"][0], label="adhesive − initial")
     for channel in ("normal", "sliding", "rolling", "twisting"):
@@ -141,6 +150,36 @@ def energy_budget(series: dict):
     ax.set_xlabel("time [µs]")
     ax.set_ylabel("energy [J]")
     ax.legend(fontsize=7)
+    return fig
+
+
+def fragment_snapshots(frames: list):
+    """Side views (x–z, the approach axis up) of the grains coloured by fragment (contact
+    components, heaviest first: C0, C1, …; fragments beyond the ninth in grey)."""
+    fig, axes = plt.subplots(1, len(frames), figsize=(3.5 * len(frames), 4.5), squeeze=False)
+    for ax, (step, t, state) in zip(axes[0], frames):
+        x = state.unwrapped_positions()
+        labels = analysis.collision_fragments(x, state.radii, state.masses).labels
+        order = np.argsort(x[:, 1])
+        colours = np.array([f"C{k}" if k < 9 else "0.6" for k in range(int(labels.max()) + 1)])
+        ax.scatter(x[order, 0] * UM, x[order, 2] * UM, c=colours[labels[order]], s=4, linewidths=0)
+        ax.set_title(f"t = {t * 1e6:.3g} µs, {int(labels.max()) + 1} fragment(s)", fontsize=9)
+        ax.set_xlabel("x [µm]")
+        ax.set_aspect("equal", adjustable="datalim")
+    axes[0, 0].set_ylabel("z [µm]")
+    return fig
+
+
+def fragments_against_time(series: dict, total_mass: float):
+    """The number of fragments and the heaviest one's share of the mass against time."""
+    fig, a1 = plt.subplots(figsize=(7, 4))
+    t = series["time"] * 1e6
+    a1.step(t, series["n_fragments"], where="post", color="C0")
+    a1.set_xlabel("time [µs]")
+    a1.set_ylabel("fragments", color="C0")
+    a2 = a1.twinx()
+    a2.plot(t, series["largest_mass"] / total_mass, color="C3")
+    a2.set_ylabel("largest fragment / total mass", color="C3")
     return fig
 
 

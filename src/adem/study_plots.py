@@ -96,6 +96,8 @@ def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple
     figures, notes = [], []
     if not rows:
         return figures, ["no finished runs: no figures"]
+    if study.kind == "collision":
+        return _collision_figures(study, rows, plots)
     lookup = _fit_lookup(fits)
     vgroups = _velocity_groups(study, rows)
     many = len({s for s, _, _ in vgroups}) > 1
@@ -187,6 +189,107 @@ def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple
     return figures, notes
 
 
+# ----------------------------------------------------------------------------- collision studies
+MARKERS = {"sticking": ("o", "C2"), "bouncing": ("s", "C0"), "fragmentation": ("X", "C3"),
+           "mass_transfer": ("^", "C1"), "undetermined": ("d", "0.5"), "missed": (".", "0.3")}
+"""Outcome → (marker, colour) of the outcome map."""
+FREE = ("velocity", "impact_parameter", "seed")
+"""The axes of a collision study's figures; the other axes make one panel (or curve family) each."""
+
+
+def replica_mean(values) -> tuple[float, float, int]:
+    """Mean, standard error of the mean (sample standard deviation / √n; NaN for one value)
+    and count of the finite ``values`` (the seeds of one point, pooled as replicas)."""
+    x = np.array([v for v in values if math.isfinite(v)], dtype=float)
+    if not x.size:
+        return math.nan, math.nan, 0
+    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan, int(x.size)
+
+
+def _by(rows, column) -> dict:
+    out = {}
+    for r in rows:
+        out.setdefault(_number(r.get(column)), []).append(r)
+    return dict(sorted(out.items()))
+
+
+def _speed_axis(ax, rows) -> None:
+    v = [_number(r.get("velocity")) for r in rows]
+    v = [x for x in v if x > 0]
+    if v and max(v) / min(v) > 10:
+        ax.set_xscale("log")
+    ax.set_xlabel("relative speed v [m/s]")
+
+
+def _collision_figures(study, rows, plots) -> tuple[list, list[str]]:
+    """The outcome map in the (v, B) plane (a marker per run by outcome; the seeds of a
+    point side by side) and f_gro against v (per B: mean ± standard error over seeds),
+    one panel per combination of the other axes."""
+    figures, notes = [], []
+    groups = list(_fit_groups(study, rows, FREE).items())
+    many = len({series for (series, _), _ in groups}) > 1
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4.5), squeeze=False)
+    for ax, ((series, group), members) in zip(axes[0], groups):
+        seeds = sorted({_number(r.get("seed")) for r in members})
+        speeds = sorted({_number(r.get("velocity")) for r in members})
+        log = len(speeds) > 1 and min(speeds) > 0 and max(speeds) / min(speeds) > 10
+        for r in members:
+            marker, colour = MARKERS.get(r.get("outcome"), ("*", "k"))
+            k = seeds.index(_number(r.get("seed"))) - 0.5 * (len(seeds) - 1)
+            v = _number(r.get("velocity"))
+            v = v * 1.04 ** k if log else v + 0.015 * k * (max(speeds) - min(speeds) or 1.0)
+            ax.plot(v, _number(r.get("impact_parameter", 0.0)), marker, color=colour, ms=8, mec="k", mew=0.5)
+        _speed_axis(ax, members)
+        ax.set_ylabel("impact parameter B = b / (r_t + r_p)")
+        ax.set_title(_label(series, group, many), fontsize=9)
+    outcomes = [o for o in MARKERS if any(r.get("outcome") == o for r in rows)]
+    handles = [plt.Line2D([], [], ls="", marker=MARKERS[o][0], color=MARKERS[o][1], mec="k", mew=0.5, ms=8, label=o)
+               for o in outcomes]
+    axes[0, -1].legend(handles=handles, fontsize=7, loc="best")
+    _save(fig, plots, "outcome_map")
+    figures.append(("outcome map in the (v, B) plane (one marker per run; the seeds of a point side by side)",
+                    "outcome_map"))
+
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4), squeeze=False)
+    for ax, ((series, group), members) in zip(axes[0], groups):
+        for k, (b, at_b) in enumerate(_by(members, "impact_parameter").items()):
+            points = [(v, *replica_mean([_number(r.get("growth_efficiency")) for r in same]))
+                      for v, same in _by(at_b, "velocity").items()]
+            v, mean, err, _ = (np.array(c, dtype=float) for c in zip(*points))
+            label = f"B = {b:g}" if math.isfinite(b) else "B = 0"
+            ax.errorbar(v, mean, yerr=np.where(np.isfinite(err), err, 0.0), fmt="o-", color=f"C{k % 10}", ms=4,
+                        capsize=2, label=label)
+        ax.axhline(0.0, color="grey", lw=0.5)
+        _speed_axis(ax, members)
+        ax.set_ylabel("growth efficiency f_gro")
+        ax.set_title(_label(series, group, many), fontsize=9)
+        ax.legend(fontsize=7)
+    _save(fig, plots, "growth_efficiency_vs_velocity")
+    figures.append(("growth efficiency f_gro = (M_largest − M_target) / M_projectile against v, mean ± standard "
+                    "error over the seeds", "growth_efficiency_vs_velocity"))
+    if "seed" not in study.columns:
+        notes.append("the study has no seed axis: one run per (v, B), no error bars")
+    return figures, notes
+
+
+def _outcome_table(study, rows) -> list[str]:
+    """Report lines: per point (seeds pooled) the outcomes and f_gro mean ± standard error."""
+    lines = ["## Outcomes", "", "| series | other axes | v [m/s] | B | runs | outcomes | f_gro | largest fraction |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (series, group), members in _fit_groups(study, rows, ("seed",)).items():
+        v, b = _number(members[0].get("velocity")), _number(members[0].get("impact_parameter", 0.0))
+        counts = {}
+        for r in members:
+            counts[r.get("outcome")] = counts.get(r.get("outcome"), 0) + 1
+        f, f_err, n = replica_mean([_number(r.get("growth_efficiency")) for r in members])
+        q, q_err, _ = replica_mean([_number(r.get("largest_fraction")) for r in members])
+        others = ", ".join(f"{c} = {val}" for c, val in group if c not in ("velocity", "impact_parameter")) or "–"
+        lines.append(f"| {series} | {others} | {v:g} | {b:g} | {n} | "
+                     + ", ".join(f"{o} × {c}" for o, c in counts.items()) + f" | {_pm(f, f_err)} | {_pm(q, q_err)} |")
+    return lines + ["", "Seeds are replicas: f_gro and the largest fragment's mass fraction are their mean ± the "
+                    "standard error of the mean.", ""]
+
+
 def _pm(value, error, digits=4) -> str:
     if value is None or not math.isfinite(value):
         return "–"
@@ -207,6 +310,8 @@ def write_report(path: str, study, rows, fits, notes, figures, failures) -> None
     if speeds:
         lines += [f"Throughput: median {np.median(speeds):.3g} grain-steps/s per run "
                   f"(range {min(speeds):.3g} … {max(speeds):.3g}).", ""]
+    if study.kind == "collision" and rows:
+        lines += _outcome_table(study, rows)
     lines += ["## Fits", ""]
     if fits:
         group_cols = [k for k in dict.fromkeys(k for f in fits for k in f) if k not in (

@@ -29,7 +29,8 @@ from ..io.config import material_from_config
 from ..simulation import Simulation
 from ..state import State
 from . import rundir
-from .runs import RunExistsError, _Run, analyze_run, resume_run, run_ensemble, start_run  # noqa: F401
+from .runs import (ENERGY_COLUMNS, RunExistsError, _Run, analyze_run, resume_run, run_ensemble,  # noqa: F401
+                   simulation, start_run)
 
 __all__ = ["RunExistsError", "start_run", "resume_run", "run_ensemble", "analyze_run", "measure", "build_simulation",
            "observe", "Stopper", "plot"]
@@ -38,8 +39,6 @@ KIND = "impact"
 BUILDS = "body and the wall"
 DONE_KEY = "settled"
 
-ENERGY_COLUMNS = ["kinetic_translational", "kinetic_rotational", "elastic", "adhesive", "dissipated_normal",
-                  "dissipated_sliding", "dissipated_rolling", "dissipated_twisting", "total_energy"]
 COLUMNS = ["step", "time", *ENERGY_COLUMNS, "contacts", "max_overlap", "wall_force_z", "wave_front",
            "top", "wave_passed"]
 
@@ -63,11 +62,7 @@ def build_simulation(config: dict, body: State | None = None) -> Simulation:
     positions = body.positions.copy()
     positions[:, 2] += config["impact"]["gap"] * radius + radius - float(np.min(body.positions[:, 2]))
     body = State(positions, body.radii, body.box, densities=body.densities, ids=body.ids)
-    wall = grain_wall(body.box, config["impact"]["wall_lattice"], material=material)
-    run = config["run"]
-    threads = (run["threads"] or None) if run["backend"] == "cpu" else None
-    sim = Simulation(body, material, run["dt"], wall=wall, backend=run["backend"], skin=run["skin"] * material.radius,
-                     threads=threads, friction=run["friction"], lever_arm=run["lever_arm"])
+    sim = simulation(body, config, wall=grain_wall(body.box, config["impact"]["wall_lattice"], material=material))
     sim.launch((0.0, 0.0, -config["impact"]["velocity"]))
     return sim
 

@@ -49,11 +49,16 @@ import time
 import numpy as np
 
 from .. import __version__
-from ..io.config import dump_toml, load_config
+from ..io.config import dump_toml, load_config, material_from_config
 from ..simulation import Simulation
 from . import rundir
 
-__all__ = ["SCENARIOS", "scenario", "RunExistsError", "start_run", "resume_run", "run_ensemble", "analyze_run"]
+__all__ = ["SCENARIOS", "scenario", "RunExistsError", "start_run", "resume_run", "run_ensemble", "analyze_run",
+           "simulate", "simulation"]
+
+ENERGY_COLUMNS = ["kinetic_translational", "kinetic_rotational", "elastic", "adhesive", "dissipated_normal",
+                  "dissipated_sliding", "dissipated_rolling", "dissipated_twisting", "total_energy"]
+"""The energies by channel of adem.Simulation.observables [J], time-series columns of every scenario."""
 
 SCENARIOS = {"impact": "adem.experiments.impact", "collision": "adem.experiments.collision"}
 """``[scenario] kind`` → the module of that scenario."""
@@ -66,6 +71,16 @@ class RunExistsError(FileExistsError):
 def scenario(config: dict):
     """The scenario module of a resolved configuration (``config["scenario"]["kind"]``)."""
     return importlib.import_module(SCENARIOS[config["scenario"]["kind"]])
+
+
+def simulation(state, config: dict, wall=None) -> Simulation:
+    """A Simulation of ``state`` (and ``wall``) with the material and the [run] engine
+    options of a resolved configuration (dt, backend, threads, skin, friction, lever arm)."""
+    material = material_from_config(config)
+    run = config["run"]
+    threads = (run["threads"] or None) if run["backend"] == "cpu" else None
+    return Simulation(state, material, run["dt"], wall=wall, backend=run["backend"], skin=run["skin"] * material.radius,
+                      threads=threads, friction=run["friction"], lever_arm=run["lever_arm"])
 
 
 # ----------------------------------------------------------------------------- run folder
@@ -228,6 +243,31 @@ class _Run:
         for line in sc.warnings(results):
             _log(self.run_dir, f"WARNING: {line}")
         return results
+
+
+def simulate(config: dict, progress: bool = False) -> tuple[Simulation, dict, dict]:
+    """Build and run a resolved configuration in memory, without a run folder: the
+    scenario's simulation, rows every ``run.observe_every`` steps, its stop condition (if
+    ``run.stop_when_settled``) and ``run.max_time``.  Returns (the simulation at the end,
+    the time series {column: array}, the scenario's measurements: those of results.json
+    but for the run folder's own keys)."""
+    sc = scenario(config)
+    run = config["run"]
+    sim = sc.build_simulation(config)
+    initial = sim.state.copy()
+    stopper = sc.Stopper(initial, config, {})
+    rows = []
+
+    def record(s: Simulation) -> None:
+        rows.append(sc.observe(s, config))
+        stopper.record(rows[-1])
+
+    record(sim)
+    sim.attach(record, every=run["observe_every"])
+    sim.run(max_steps=int(math.ceil(run["max_time"] / sim.dt - 1e-9)), check_every=run["observe_every"],
+            until=(lambda s: stopper.done(rows[-1])) if run["stop_when_settled"] else None, progress=progress)
+    series = {c: np.array([row[c] for row in rows], dtype=np.float64) for c in sc.COLUMNS}
+    return sim, series, sc.measure(initial, sim.state.copy(), series, config)
 
 
 def _execute(run_dir: str, sim: Simulation, config: dict, progress: bool, fresh: bool) -> dict:

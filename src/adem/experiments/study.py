@@ -17,7 +17,12 @@ A study file (TOML) names a base run configuration and the axes to vary::
 
 Axis keys: ``velocity`` (impact.velocity), ``filling`` (aggregate.filling),
 ``surface_energy`` (material.surface_energy), ``seed`` (aggregate.seed), or any dotted key
-``"section.key"`` of the run configuration (adem.io.config.SCHEMA).
+``"section.key"`` of the run configuration (adem.io.config.SCHEMA).  For a base
+configuration of ``[scenario] kind = "collision"``: ``velocity`` (collision.velocity),
+``impact_parameter`` (collision.impact_parameter), ``surface_energy``, ``seed``
+(collision.seed: the orientations and the bodies' default seeds), and dotted keys such as
+``"target.grains"`` or ``"projectile.radius"``; the seeds are pooled as replicas (the
+report's outcome map in the (v, B) plane and f_gro against v, mean ± standard error).
 
 Every point becomes the run folder ``OUT/runs/<name>`` (name from the series and the
 overrides, e.g. ``main-v0.10-phi0.20``), its resolved configuration is written to
@@ -51,18 +56,25 @@ except ImportError:  # not POSIX: no lock against two studies on one folder
 import numpy as np
 
 from ..analysis import fit_velocity_law, linear_fit
-from ..io.config import FILE_KEYS, SCHEMA, ConfigError, dump_toml, load_config, read_toml, resolve_config
+from ..io.config import FILE_KEYS, SCENARIO_SECTIONS, SCHEMA, ConfigError, dump_toml, load_config, read_toml, resolve_config
 from . import rundir
 from .runs import scenario
 
 __all__ = ["StudyError", "Point", "Study", "load_study", "run_study", "run_point", "collect_study",
-           "study_table", "study_fits", "ALIASES", "RESOURCE"]
+           "study_table", "study_fits", "ALIASES", "KIND_ALIASES", "RESOURCE"]
 
-ALIASES = {"velocity": "impact.velocity", "filling": "aggregate.filling",
-           "surface_energy": "material.surface_energy", "seed": "aggregate.seed"}
-COLUMNS = {dotted: alias for alias, dotted in ALIASES.items()}          # dotted key → table column
+KIND_ALIASES = {
+    "impact": {"velocity": "impact.velocity", "filling": "aggregate.filling",
+               "surface_energy": "material.surface_energy", "seed": "aggregate.seed"},
+    "collision": {"velocity": "collision.velocity", "impact_parameter": "collision.impact_parameter",
+                  "surface_energy": "material.surface_energy", "seed": "collision.seed"},
+}
+"""The short axis keys of each scenario kind (that of the base configuration's [scenario])."""
+ALIASES = KIND_ALIASES["impact"]
+COLUMNS = {dotted: alias for aliases in KIND_ALIASES.values() for alias, dotted in aliases.items()}  # → table column
 SHORT = {"impact.velocity": "v", "aggregate.filling": "phi", "material.surface_energy": "gamma",
-         "aggregate.seed": "seed"}
+         "aggregate.seed": "seed", "collision.velocity": "v", "collision.impact_parameter": "B",
+         "collision.seed": "seed"}
 RESERVED = ("base", "series", "base_overrides")
 MAIN = "main"
 RESOURCE = "adem_run"     # a Dask worker resource: a worker with adem_run=1 runs one point at a time
@@ -96,6 +108,7 @@ class Study:
     base_overrides: dict        # dotted key → value, applied to every point
     series: dict                # series name → {dotted key: [values]}
     points: list
+    kind: str = "impact"        # the base configuration's [scenario] kind
 
     @property
     def axes(self) -> list[str]:
@@ -134,10 +147,11 @@ class Study:
         return resolve_config(raw, source=f"{os.path.basename(self.path)} point {point.name}")
 
 
-def _canonical(key: str, where: str) -> str:
-    if key in ALIASES:
-        return ALIASES[key]
-    known = f"use one of {', '.join(ALIASES)} or a dotted key 'section.key' of the run configuration"
+def _canonical(key: str, where: str, kind: str = "impact") -> str:
+    aliases = KIND_ALIASES[kind]
+    if key in aliases:
+        return aliases[key]
+    known = f"use one of {', '.join(aliases)} or a dotted key 'section.key' of the run configuration"
     if "." not in key:
         raise StudyError(f"{where}: unknown axis key {key!r}; {known}")
     section, name = key.split(".", 1)
@@ -149,6 +163,13 @@ def _canonical(key: str, where: str) -> str:
                          f"(known: {', '.join(SCHEMA[section])})")
     if key == "run.threads":
         raise StudyError(f"{where}: {key!r} cannot be an axis: the study sets it from --threads-per-worker")
+    if section == "scenario":
+        raise StudyError(f"{where}: {key!r} cannot be an axis or an override: a study runs the scenario of its base "
+                         f"configuration")
+    owner = next((k for k, sections in SCENARIO_SECTIONS.items() if section in sections), kind)
+    if owner != kind:
+        raise StudyError(f"{where}: axis key {key!r}: [{section}] belongs to scenario.kind = {owner!r}, and the base "
+                         f"configuration's is {kind!r}")
     return key
 
 
@@ -167,10 +188,10 @@ def _scalar(value) -> bool:
     return isinstance(value, (bool, int, float, str))
 
 
-def _axes(table: dict, where: str, lists_only: bool) -> dict:
+def _axes(table: dict, where: str, lists_only: bool, kind: str) -> dict:
     out = {}
     for key, value in _flatten(table).items():
-        dotted = _canonical(key, where)
+        dotted = _canonical(key, where, kind)
         if dotted in out:
             raise StudyError(f"{where}: axis {key!r} is given twice (as {dotted!r})")
         if not isinstance(value, list):
@@ -223,20 +244,20 @@ def load_study(path) -> Study:
                          f"the study file), got {base!r}")
     base_path = base if os.path.isabs(base) else os.path.join(os.path.dirname(os.path.abspath(path)), base)
     base_raw = read_toml(base_path, f"base run configuration (study.base of {path})", StudyError)
-    resolve_config(base_raw, source=base_path)          # the base itself must be valid (all axes aside)
+    kind = resolve_config(base_raw, source=base_path)["scenario"]["kind"]   # the base must be valid (axes aside)
 
     overrides_table = table.get("base_overrides", {})
     if not isinstance(overrides_table, dict):
         raise StudyError(f"{path}: study.base_overrides must be a table")
     base_overrides = {}
     for key, value in _flatten(overrides_table).items():
-        dotted = _canonical(key, f"{path}: [study.base_overrides]")
+        dotted = _canonical(key, f"{path}: [study.base_overrides]", kind)
         if not _scalar(value):
             raise StudyError(f"{path}: [study.base_overrides] {key} must be a single value, got {value!r}")
         base_overrides[dotted] = value
 
     series = {}
-    main = _axes({k: v for k, v in table.items() if k not in RESERVED}, f"{path}: [study]", lists_only=True)
+    main = _axes({k: v for k, v in table.items() if k not in RESERVED}, f"{path}: [study]", lists_only=True, kind=kind)
     if main:
         series[MAIN] = main
     named = table.get("series", {})
@@ -250,7 +271,7 @@ def load_study(path) -> Study:
             raise StudyError(f"{where}: a series name may hold only letters, digits, '.', '_' and '-'")
         if name in series:
             raise StudyError(f"{where}: the name {name!r} is taken by the axes of [study] itself")
-        series[name] = _axes(axes, where, lists_only=False)
+        series[name] = _axes(axes, where, lists_only=False, kind=kind)
         if not series[name]:
             raise StudyError(f"{where} sets no axis")
     if not series:
@@ -267,7 +288,7 @@ def load_study(path) -> Study:
                 raise StudyError(f"{path}: two points get the same name {pname!r}; rename a series")
             seen[pname] = True
             points.append(Point(name, overrides, pname))
-    return Study(path, base_path, base_raw, base_overrides, series, points)
+    return Study(path, base_path, base_raw, base_overrides, series, points, kind)
 
 
 # ----------------------------------------------------------------------------- one point (a Dask task)
@@ -316,10 +337,18 @@ def run_points(items) -> dict:
 
 
 def _summary(results: dict, seconds: float) -> dict:
-    keep = ("n_grains", "filling_initial", "filling_final", "length_ratio", "held_together", "steps",
-            "grain_steps_per_second")
+    keep = ("n_grains", "filling_initial", "filling_final", "length_ratio", "held_together", "outcome",
+            "growth_efficiency", "n_fragments", "steps", "grain_steps_per_second")
     return {"state": "finished", "seconds": seconds, "host": os.uname().nodename, "pid": os.getpid(),
             **{k: results.get(k) for k in keep}}
+
+
+def _brief(out: dict) -> str:
+    """A run's summary for the study log."""
+    if out.get("outcome") is not None:
+        return f"{out['outcome']}, f_gro = {out['growth_efficiency']:.4f}, {out['n_fragments']} fragment(s)"
+    return (f"⟨φ⟩ {out['filling_initial']:.4f} → {out['filling_final']:.4f}, Z/Z₀ = {out['length_ratio']:.4f}, "
+            f"held together: {out['held_together']}")
 
 
 ENSEMBLE_GRAINS = 2_000_000  # grains packed into one ensemble with --backend cuda (enough to fill a GPU)
@@ -551,9 +580,7 @@ def _run_locked(study, out_dir, scheduler, workers, threads_per_worker, retry_fa
                         failures.pop(point.name, None)
                         rundir.write_json(fail_path, failures)
                         ran.append(point.name)
-                        log(f"finished {point.name} in {out['seconds']:.1f} s: N = {out['n_grains']}, ⟨φ⟩ "
-                            f"{out['filling_initial']:.4f} → {out['filling_final']:.4f}, Z/Z₀ = {out['length_ratio']:.4f}, "
-                            f"held together: {out['held_together']}")
+                        log(f"finished {point.name} in {out['seconds']:.1f} s: N = {out['n_grains']}, {_brief(out)}")
                     else:
                         fail(point.name, out["error"])
                         log(f"failed {point.name}: {out['error']}")
@@ -644,9 +671,10 @@ def write_table(rows: list[dict], csv_path: str, parquet_path: str | None, colum
     os.replace(tmp, parquet_path)
 
 
-def _fit_groups(study: Study, rows: list[dict]) -> dict:
-    """Rows grouped by series and every axis but velocity and seed (seeds are replicas)."""
-    by = [c for c in study.columns if c not in ("velocity", "seed")]
+def _fit_groups(study: Study, rows: list[dict], free=("velocity", "seed")) -> dict:
+    """Rows grouped by series and every axis but the ``free`` ones (by default velocity and
+    seed: seeds are replicas)."""
+    by = [c for c in study.columns if c not in free]
     groups = {}
     for row in rows:
         key = (row["series"], tuple((c, row[c]) for c in by if c in row))
@@ -662,6 +690,9 @@ def study_fits(study: Study, rows: list[dict]) -> tuple[list[dict], list[str]]:
     """Straight-line fits against the impact speed per series and filling factor (and any other
     axis but the seed): ⟨φ⟩ = ⟨φ̄⟩₀ + α v, φ(0), a and Z/Z₀ against v.  Returns (fits, notes)."""
     fits, notes = [], []
+    if study.kind != "impact":
+        return fits, [f"a {study.kind} study: no velocity laws fitted (the outcomes and f_gro against v are in the "
+                      f"figures and the table)"]
     if "velocity" not in study.columns:
         return fits, ["the study has no velocity axis: no velocity laws fitted"]
     for (series, group), members in _fit_groups(study, rows).items():

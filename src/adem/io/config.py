@@ -56,6 +56,37 @@ _lattice = _one_of("square", "hex")
 _friction = _one_of("limited", "explicit")
 _backend = _one_of("cpu", "cuda")
 _lever = _one_of("radius", "contact")
+SHAPES = ("sphere", "bpca", "bcca", "file")
+"""The body shapes of a collision's [target] and [projectile]."""
+SHAPE_KEYS = {"sphere": ("radius", "filling"), "bpca": ("grains",), "bcca": ("grains",), "file": ("file",)}
+"""The keys each shape needs (and the only size keys it takes)."""
+
+
+def _impact_parameter(v):
+    return None if 0 <= v < 1 and math.isfinite(v) else "B = b / (r_t + r_p) in [0, 1)"
+
+
+def _intact(v):
+    return None if 0.5 < v <= 1 else "a mass fraction in (0.5, 1]"
+
+
+def _growth(v):
+    return None if -1 <= v < 1 else "a growth efficiency in [-1, 1)"
+
+
+def _body_keys(which: str) -> dict:
+    """The keys of a collision body, [target] or [projectile]."""
+    seed = ("collision.seed" if which == "target" else "collision.seed + 1")
+    return {
+        "shape": Key(str, None, required=True, check=_one_of(*SHAPES),
+                     doc="'sphere' (porous, model.md §4), 'bpca' or 'bcca' (ballistic aggregates) or 'file'"),
+        "radius": Key((int, float), None, check=_positive, doc="sphere: its radius, in grain radii"),
+        "filling": Key((int, float), None, check=_fraction, doc="sphere: target global filling factor"),
+        "grains": Key(int, None, check=_positive, doc="bpca, bcca: number of grains (bcca: a power of two)"),
+        "seed": Key(int, None, check=_non_negative, doc=f"builder seed (default {seed})"),
+        "file": Key(str, None, doc="file: a body saved by adem build (its mobile grains)"),
+        "max_failed_directions": Key(int, 50, check=_positive, doc="sphere: builder retry limit"),
+    }
 
 
 def _odd_window(v):
@@ -82,14 +113,14 @@ def _kind(v):
     return None if v in SCENARIO_SECTIONS else " or ".join(repr(k) for k in SCENARIO_SECTIONS)
 
 
-SCENARIO_SECTIONS = {"impact": ("aggregate", "impact", "analysis")}
+SCENARIO_SECTIONS = {"impact": ("aggregate", "impact", "analysis"), "collision": ("target", "projectile", "collision")}
 """The sections of each ``[scenario] kind``; the other sections (material, scenario, run)
 apply to every kind.  A section of another kind is an error."""
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "scenario": {
         "kind": Key(str, "impact", check=_kind,
-                    doc="the experiment: 'impact' (a slab on a grain wall, the default)"),
+                    doc="the experiment: 'impact' (a slab on a grain wall, the default) or 'collision' (two bodies)"),
     },
     "material": _material_keys(),
     "aggregate": {
@@ -105,12 +136,34 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wall_lattice": Key(str, "square", check=_lattice, doc="'square' or 'hex' monolayer"),
         "gap": Key((int, float), 0.01, check=_non_negative, doc="initial gap above the wall, in grain radii"),
     },
+    "target": _body_keys("target"),
+    "projectile": _body_keys("projectile"),
+    "collision": {
+        "velocity": Key((int, float), None, required=True, check=_positive,
+                        doc="m/s, the projectile's speed towards the target at rest (the relative speed)"),
+        "impact_parameter": Key((int, float), 0.0, check=_impact_parameter,
+                                doc="B = b / (r_t + r_p), b the offset of the paths [m], r the body radii"),
+        "gap": Key((int, float), 0.5, check=_non_negative,
+                   doc="start: gap between the closest grains along the path, in grain radii"),
+        "distance": Key((int, float), None, check=_positive,
+                        doc="start: distance of the centres of mass along the path, in grain radii (instead of gap)"),
+        "orientation": Key(str, "random", check=_one_of("random", "mirror", "fixed"),
+                           doc="'random': uniform random rotations; 'mirror': the projectile is the target's mirror "
+                               "image (same body); 'fixed': as built"),
+        "seed": Key(int, 1, check=_non_negative, doc="seed of the orientations (and of the bodies' default seeds)"),
+        "stop_window": Key((int, float), 1.0, check=_positive,
+                           doc="stop once the fragments are unchanged for this many crossing times (r_t + r_p) / v"),
+        "intact_fraction": Key((int, float), 0.9, check=_intact,
+                               doc="outcome: a body is intact in a fragment that holds this fraction of its mass"),
+        "growth_threshold": Key((int, float), 0.0, check=_growth,
+                                doc="outcome: f_gro above which a break-up counts as mass transfer"),
+    },
     "run": {
         "dt": Key((int, float), 2.5e-11, check=_positive,
                   doc="s (25 ps: converged with the limited friction, see README)"),
         "max_time": Key((int, float), 1e-3, check=_positive, doc="s, a cap on simulated time"),
         "stop_when_settled": Key(bool, True, doc="stop once the run's outcome is final (impact: the wave has passed "
-                                                  "and the body is at rest)"),
+                                                  "and the body is at rest; collision: the fragments are final)"),
         "settle_energy_fraction": Key((int, float), 1e-3, check=_positive,
                                       doc="impact, at rest: kinetic energy below this fraction of the impact energy"),
         "frame_every": Key(int, 20000, check=_positive, doc="steps between saved frames"),
@@ -173,7 +226,36 @@ def resolve_config(raw: dict, source: str = "config") -> dict:
             out[section] = _resolve_section(raw, section, source)
     if kind == "impact":
         _check_impact(out, source)
+    else:
+        for which in ("target", "projectile"):
+            _check_body(out, which, source)
+        if out["collision"]["orientation"] == "mirror":
+            same = [k for k in SCHEMA["target"] if k != "seed" and out["target"][k] != out["projectile"][k]]
+            if same:
+                raise ConfigError(f"{source}: collision.orientation = 'mirror' makes the projectile the target's mirror "
+                                  f"image: [projectile] must be the same body as [target] (they differ in "
+                                  f"{', '.join(same)})")
     return out
+
+
+def _check_body(out: dict, which: str, source: str) -> None:
+    """A collision body's keys fit its shape: the size keys it needs are given, no others."""
+    body = out[which]
+    needed = SHAPE_KEYS[body["shape"]]
+    for name in needed:
+        if body[name] is None:
+            raise ConfigError(f"{source}: {which}.{name} is required for {which}.shape = {body['shape']!r} "
+                              f"({SCHEMA[which][name].doc})")
+    for name in {k for keys in SHAPE_KEYS.values() for k in keys} - set(needed):
+        if body[name] is not None:
+            raise ConfigError(f"{source}: {which}.{name} does not apply to {which}.shape = {body['shape']!r} (it takes "
+                              f"{', '.join(f'{which}.{k}' for k in needed)})")
+    if body["shape"] == "bcca" and body["grains"] & (body["grains"] - 1):
+        n = body["grains"]
+        raise ConfigError(f"{source}: {which}.grains must be a power of two for shape 'bcca', got {n} (the nearest: "
+                          f"{1 << (n.bit_length() - 1)} and {1 << n.bit_length()})")
+    if body["shape"] == "file" and not os.path.exists(body["file"]):
+        raise ConfigError(f"{source}: {which}.file {body['file']!r} does not exist")
 
 
 def _owner(section: str) -> str | None:
@@ -235,7 +317,7 @@ def load_config(path) -> dict:
     return resolve_config(raw, source=path)
 
 
-FILE_KEYS = (("aggregate", "file"),)
+FILE_KEYS = (("aggregate", "file"), ("target", "file"), ("projectile", "file"))
 """The keys that name files; relative paths are relative to the configuration file."""
 
 
