@@ -1,0 +1,92 @@
+#!/usr/bin/env python
+"""A 2 × 1e4-grain collision at 10 m/s until its outcome is final, and the engine's
+grain-steps/s in it against a wall impact's (periodic x, y) on the same cores.
+
+    python benchmarks/bench_collision.py --threads 2 --out results/collision
+
+Two porous spheres of radius 32.2 R at ⟨φ⟩ 0.30 (about 1e4 grains each), B = 0.5, run in
+memory through the collision scenario (``adem.experiments.runs.simulate``) until its stop
+condition (fragments unchanged for one crossing time; examples/collision-quick.toml has
+the keys) or ``--max-time``.  Before and after it, the reference slab of bench_throughput.py
+(3e4 grains, periodic x, y) runs ``--impact-steps`` steps on the same threads: the two
+impact rates bracket the machine's load during the collision.  Prints a table and writes
+``collision.json``.  Timings are for this machine as it was; compare ratios from one run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import adem  # noqa: E402
+from adem.experiments import runs  # noqa: E402
+from adem.io.config import resolve_config  # noqa: E402
+from bench_throughput import DT, build_slab, log  # noqa: E402
+
+
+def collision_config(radius: float, velocity: float, impact_parameter: float, threads: int, max_time: float) -> dict:
+    body = {"shape": "sphere", "radius": radius, "filling": 0.30}
+    return resolve_config({"scenario": {"kind": "collision"}, "target": dict(body), "projectile": dict(body),
+                           "collision": {"velocity": velocity, "impact_parameter": impact_parameter, "seed": 1},
+                           "run": {"dt": 2.5e-11, "max_time": max_time, "observe_every": 2000,
+                                   "threads": threads}}, source="bench_collision")
+
+
+def impact_rate(state, threads: int, steps: int) -> dict:
+    sim = adem.Simulation(state.copy(), dt=DT, threads=threads)
+    sim.run(200)
+    t0 = time.perf_counter()
+    sim.run(steps, check_every=10 * steps)
+    wall = time.perf_counter() - t0
+    return {"grains": len(sim.state), "steps": steps, "seconds": wall, "grain_steps_per_s": len(sim.state) * steps / wall}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--radius", type=float, default=32.2, help="sphere radius in grain radii (32.2: ≈ 1e4 grains)")
+    p.add_argument("--velocity", type=float, default=10.0, help="m/s")
+    p.add_argument("--impact-parameter", type=float, default=0.5)
+    p.add_argument("--max-time", type=float, default=1e-4, help="s, a cap")
+    p.add_argument("--impact-steps", type=int, default=2000)
+    p.add_argument("--out", default="results/collision")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    slab, _ = build_slab()
+    log(f"wall impact, {len(slab)} grains, {args.threads} threads (before)")
+    before = impact_rate(slab, args.threads, args.impact_steps)
+    config = collision_config(args.radius, args.velocity, args.impact_parameter, args.threads, args.max_time)
+    log(f"collision of two spheres of {args.radius:g} R at {args.velocity:g} m/s, B = {args.impact_parameter:g}")
+    t0 = time.perf_counter()
+    sim, series, results = runs.simulate(config)
+    wall = time.perf_counter() - t0
+    collision = {"grains": len(sim.state), "steps": sim.step, "simulated_time": sim.time, "seconds": wall,
+                 "grain_steps_per_s": len(sim.state) * sim.step / wall, "outcome": results.get("outcome"),
+                 "stopped_on_its_condition": sim.time < args.max_time * (1 - 1e-9), "n_fragments": results.get("n_fragments"),
+                 "largest_fraction": results.get("largest_fraction"),
+                 "budget_error": results.get("energy", {}).get("budget_error")}
+    log(f"wall impact, {len(slab)} grains, {args.threads} threads (after)")
+    after = impact_rate(slab, args.threads, args.impact_steps)
+    rows = {"impact_before": before, "collision": collision, "impact_after": after,
+            "collision_over_impact": collision["grain_steps_per_s"] / (0.5 * (before["grain_steps_per_s"]
+                                                                             + after["grain_steps_per_s"])),
+            "threads": args.threads, "command": " ".join([sys.executable] + sys.argv)}
+    (out / "collision.json").write_text(json.dumps(rows, indent=2, default=str))
+    print(f"\n{'run':<28}{'grains':>8}{'steps':>10}{'seconds':>10}{'grain-steps/s':>16}")
+    for name in ("impact_before", "collision", "impact_after"):
+        r = rows[name]
+        print(f"{name:<28}{r['grains']:>8}{r['steps']:>10}{r['seconds']:>10.1f}{r['grain_steps_per_s']:>16.3e}")
+    print(f"collision: {collision['outcome']} (final: {collision['outcome_final']}) after "
+          f"{collision['simulated_time'] * 1e6:.2f} µs, {collision['n_fragments']} fragments; "
+          f"grain-steps/s against the impact's mean: {rows['collision_over_impact']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
