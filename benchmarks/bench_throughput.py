@@ -299,11 +299,14 @@ def time_ours(state, material, threads, steps, warmup, max_wait=0.0) -> dict:
     t_warm = time.perf_counter() - t0
     r0 = sim.rebuilds
     busy = wait_quiet(max_wait) if max_wait > 0 else None
+    used = dict(getattr(sim.engine, "thread_steps", {}))
     c0 = time.process_time()
     t0 = time.perf_counter()
     sim.run(steps)
     seconds = time.perf_counter() - t0
     cpu = time.process_time() - c0
+    # the steps of the timed run on each thread count (the engine runs fewer threads while others use the cores)
+    used = {k: v - used.get(k, 0) for k, v in getattr(sim.engine, "thread_steps", {}).items() if v > used.get(k, 0)}
     obs = sim.observables()
     n = len(sim.state)
     n_mob = int((~sim.state.immobile).sum())
@@ -320,7 +323,7 @@ def time_ours(state, material, threads, steps, warmup, max_wait=0.0) -> dict:
         "kinetic_first": obs0["kinetic"], "kinetic_last": obs["kinetic"],
         "kinetic_ratio_last_over_first": obs["kinetic"] / obs0["kinetic"] if obs0["kinetic"] else None,
         "loadavg_1min_before": load, "cpu_busy_before": busy,
-        "cpu_use_percent": 100.0 * cpu / (seconds * threads),
+        "cpu_use_percent": 100.0 * cpu / (seconds * threads), "thread_steps": used,
     }
 
 

@@ -133,6 +133,7 @@ def test_two_work_chunks_with_halo_buffers_give_the_one_chunk_trajectory():
     state.velocities[~state.immobile] = (0.0, 0.0, -0.5)
     one = adem.Simulation(state.copy(), dt=DT, threads=1)
     two = adem.Simulation(state.copy(), dt=DT, threads=2)
+    two.engine.set_chunks(2)  # the body is small enough for one chunk of its own (kernels.chunk_count)
     assert two.engine._halo_f.shape[1] > 0  # the halo path is exercised
     one.run(3000)
     two.run(3000)

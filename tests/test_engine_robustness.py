@@ -61,15 +61,15 @@ def test_checkpoint_restart_continues_bitwise_identically(tmp_path):
     path = tmp_path / "mid.h5"
     interrupted.save(path)
     resumed = adem.Simulation.load(path)
-    assert resumed.step == 250 and resumed.engine.n_chunks == 2
+    assert resumed.step == 250 and resumed.engine.n_chunks == interrupted.engine.n_chunks
     resumed.run(350)
     _assert_bitwise(straight, resumed)
     # and the interrupted run itself goes on unchanged after saving
     interrupted.run(350)
     _assert_bitwise(straight, interrupted)
-    # on fewer threads the saved work-chunk count is kept, and with it the bits
+    # on fewer threads the saved work-chunk count is kept (it never depended on the threads), and the bits
     single = adem.Simulation.load(path, threads=1)
-    assert single.engine.n_chunks == 2
+    assert single.engine.n_chunks == interrupted.engine.n_chunks
     single.run(350)
     _assert_bitwise(straight, single)
 

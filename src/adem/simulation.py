@@ -50,9 +50,10 @@ class Simulation:
         one GPU; adem.engine.cuda).  Same state, observables and checkpoints on both.
     skin : Verlet skin [m] (default 0.1 R); the list is rebuilt when a grain has moved
         more than skin/2 since the last build.
-    threads : CPU backend: Numba threads (default: one per 500 grains, at most all cores;
-        below that the per-step synchronisation costs more than a second thread gains); also
-        fixes the number of work chunks, and results are bitwise reproducible for a given count.
+    threads : CPU backend: the most Numba threads (default: one per 500 grains, at most all
+        cores; below that the per-step synchronisation costs more than a second thread gains);
+        fewer while other processes keep cores busy (ADEM_ADAPT_THREADS=0: always these).  The
+        results are the same bits on any number of threads (the work chunks are the system's).
     lever_arm : "radius" (model.md: torques with lever R_i) or "contact" (R_i − δ/2, the
         distance to the contact point, which conserves angular momentum exactly).
     friction : "limited" (default: the damping constants of a contact are scaled down

@@ -3,6 +3,8 @@ their pair list, work chunks, halos and pair memory (everything Simulation must 
 from __future__ import annotations
 
 import math
+import os
+import time
 
 import numba
 import numpy as np
@@ -23,12 +25,76 @@ def default_threads(n_grains: int) -> int:
     return max(1, min(numba.config.NUMBA_NUM_THREADS, n_grains // GRAINS_PER_THREAD))
 
 
+# While other processes keep cores busy, every parallel loop of a step waits at its end
+# for the thread the OS has descheduled (a step of a 30k-grain body is shorter than a
+# time slice), whatever the chunking: on 2 cores beside one busy process 2 threads ran at
+# 0.30 of their speed alone, 1 thread at 0.50 (benchmarks/README.md, bench_load.py).  So
+# the engine runs fewer threads while the other processes use more than half a core of
+# the ones it needs; the thread count changes no bit of the results.
+LOOK_SECONDS = 0.2           # the least time between two looks at the load
+BATCH_GRAIN_STEPS = 5e6      # grain-steps per kernel call while it may adapt (≈ 0.1–0.5 s)
+MIN_BATCH_STEPS = 50
+
+
+class CoreShare:
+    """How many of ``threads`` threads to run: as many as there are cores that other
+    processes leave free (rounded), at least one.  The other processes' use is the CPU
+    time /proc/stat counts as busy (steal included) less this process's own, over the time
+    since the last look.  Without /proc/stat, or with ADEM_ADAPT_THREADS=0, always
+    ``threads``."""
+
+    def __init__(self, threads: int):
+        self.threads = threads
+        self.active = threads
+        self.cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        self.cpus = os.cpu_count() or self.cores
+        self.enabled = threads > 1 and os.environ.get("ADEM_ADAPT_THREADS", "1") != "0" and self._busy() is not None
+        self._hz = os.sysconf("SC_CLK_TCK") if self.enabled else 100
+        self._mark = self._sample() if self.enabled else None
+
+    @staticmethod
+    def _busy():
+        """Busy CPU time of all CPUs so far [clock ticks] (user, nice, system, irq, softirq, steal)."""
+        try:
+            with open("/proc/stat") as fh:
+                v = fh.readline().split()
+            return sum(int(v[k]) for k in (1, 2, 3, 6, 7, 8))
+        except (OSError, ValueError, IndexError):
+            return None
+
+    def _sample(self):
+        return time.monotonic(), time.process_time(), self._busy()
+
+    def others(self) -> float | None:
+        """Cores the other processes kept busy since the last look (None if too soon);
+        starts the next interval."""
+        if not self.enabled:
+            return None
+        now = self._sample()
+        wall = now[0] - self._mark[0]
+        if wall < LOOK_SECONDS or now[2] is None:
+            return None
+        used = (now[2] - self._mark[2]) / self._hz - (now[1] - self._mark[1])
+        self._mark = now
+        return max(0.0, used / wall)
+
+    def update(self) -> int:
+        """The thread count to run next."""
+        others = self.others()
+        if others is not None:
+            free = min(self.cores, self.cpus - others)
+            self.active = max(1, min(self.threads, math.floor(free + 0.5)))
+        return self.active
+
+
 class CpuEngine(Engine):
     """Numba kernels on the CPU (kernels.py has how a step runs).
 
-    threads : Numba threads (default: one per 500 grains, at most all cores); also fixes
-        the number of work chunks, and results are bitwise reproducible for a given count.
-        A checkpoint keeps its chunk count, and with it the bits, on any thread count.
+    threads : the most Numba threads to use (default: one per 500 grains, at most all
+        cores); fewer while other processes keep cores busy (CoreShare; ADEM_ADAPT_THREADS=0
+        turns that off).  The work chunks are fixed by the system (kernels.chunk_count), not
+        by the thread count, so the results are the same bits on any number of threads; a
+        checkpoint keeps its chunk count (files from before that: their thread count then).
     """
 
     name = "cpu"
@@ -52,11 +118,12 @@ class CpuEngine(Engine):
         self.skin = skin
         self.max_overlap = max_overlap
         self.rebuild_every_step = rebuild_every_step
-        self.n_chunks = self.threads if checkpoint is None else int(checkpoint.get("n_chunks", self.threads))
-        self._chunk_acc = np.zeros((self.n_chunks, kernels._N_CHUNK_ACC))
-        self._scratch = kernels.scratch_buffer(self.n_chunks)
+        # the work chunks: fixed by the first pair list (kernels.chunk_count), or the
+        # checkpoint's (those of files written before it was fixed so: the thread count then)
+        self.n_chunks = None if checkpoint is None or "n_chunks" not in checkpoint else int(checkpoint["n_chunks"])
         self._cur = np.zeros(1, dtype=np.int64)  # which set of self._memory holds the last evaluation
-        self._counts = np.zeros((self.n_chunks, 2), dtype=np.int64)  # per chunk: non-finite, moved grains
+        self.cores = CoreShare(self.threads)
+        self.thread_steps: dict[int, int] = {}  # steps advanced on each thread count
         if checkpoint is None:
             self._acc = np.zeros(N_ACC)
             self.rebuilds = 0
@@ -107,11 +174,25 @@ class CpuEngine(Engine):
         g.load_next = np.zeros(len(g.x))
 
     def _chunk_pairs(self) -> None:
-        """Split the pair list into the work chunks, with their halo buffers."""
+        """Split the pair list into the work chunks, with their halo buffers (the chunk
+        count is set by the first list and then kept)."""
+        if self.n_chunks is None:
+            self.n_chunks = kernels.chunk_count(self._pairs[0], self._pairs[1], len(self._g.x))
+        if getattr(self, "_counts", None) is None or len(self._counts) != self.n_chunks:
+            self._chunk_acc = np.zeros((self.n_chunks, kernels._N_CHUNK_ACC))
+            self._scratch = kernels.scratch_buffer(self.n_chunks)
+            self._counts = np.zeros((self.n_chunks, 2), dtype=np.int64)  # per chunk: non-finite, moved grains
         self._bounds, self._owner_end, halo, self._reached = kernels.pair_chunks(self._pairs[0], self._pairs[1],
                                                                                len(self._g.x), self.n_chunks)
         self._halo_f = np.zeros((self.n_chunks, halo, 4))  # force (3) and stability load
         self._halo_t = np.zeros((self.n_chunks, halo, 3))
+
+    def set_chunks(self, n_chunks: int) -> None:
+        """Split the work into ``n_chunks`` chunks from now on instead of the system's
+        count (kernels.chunk_count): for tests of the chunk and halo scheme.  Another count
+        changes the last bits of the results."""
+        self.n_chunks = int(n_chunks)
+        self._chunk_pairs()
 
     def _overlaps(self) -> np.ndarray:
         """δ = R_i + R_j − |x_j − x_i| (minimum image) of every listed pair [m] (NumPy)."""
@@ -135,7 +216,7 @@ class CpuEngine(Engine):
     # ------------------------------------------------------------------ stepping
     def evaluate(self) -> int:
         g = self._g
-        numba.set_num_threads(self.threads)
+        numba.set_num_threads(self.cores.update())
         return kernels.evaluate_forces(g.x, g.v, g.w, g.f, g.t, g.f_ext, g.has_ext, g.radii, g.immobile,
                                        *self._pair_list(), self._bounds, self.params, self._memory, self._cur, g.norm,
                                        g.load, g.load_next, self._owner_end, self._halo_f, self._halo_t,
@@ -151,11 +232,16 @@ class CpuEngine(Engine):
             self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
 
     def advance(self, nsteps: int) -> tuple[int, int]:
-        numba.set_num_threads(self.threads)
+        # in batches while the thread count may change: a batch's end costs one more
+        # sweep of the grains (the fused end and start of a step split in two)
+        batch = max(MIN_BATCH_STEPS, int(BATCH_GRAIN_STEPS / len(self._g.x))) if self.cores.enabled else nsteps
         resume = False
         done = 0
         while nsteps > 0:
-            completed, status = self._step_kernel(nsteps, resume)
+            threads = self.cores.update()
+            numba.set_num_threads(threads)
+            completed, status = self._step_kernel(min(nsteps, batch), resume)
+            self.thread_steps[threads] = self.thread_steps.get(threads, 0) + completed
             done += completed
             nsteps -= completed
             if status == NEEDS_REBUILD:

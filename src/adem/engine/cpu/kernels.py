@@ -1,15 +1,24 @@
 """CPU time stepping: velocity Verlet for translation and rotation (model.md §3), compiled.
 
-Parallel loops split their work into fixed chunks (one per Numba thread).  The pair list
-is sorted by its first grain i (< j), and the grains are sorted in space, so pair chunk c
+Parallel loops split their work into fixed chunks: their number is set by the system
+(chunk_count: from the grain count and the pair list, a power of two), never by the
+thread count, and the threads share them out (prange, statically).  The pair list is
+sorted by its first grain i (< j), and the grains are sorted in space, so pair chunk c
 only touches grains from its first i upwards.  Chunk c owns the grains
 [owner_end[c−1], owner_end[c]) and adds forces straight into f and t there; a force on a
 grain j ≥ owner_end[c] (a few layers of grains past its end) goes into the chunk's own
-halo buffer instead, and the halos are added in chunk order before the grains' second
-half kick.  So every array element has one writer and the result is bitwise the same for
-a given input and chunk count, however the threads are scheduled.  After a run's first
-step, the pair pass also ends each grain's previous step just before its pairs need it
+halo buffer instead, and before the grains' second half kick each chunk adds into its own
+grains the halos of the chunks before it, in chunk order (_take_halos).  So every array
+element has one writer, every sum has a fixed order, and the result is bitwise the same
+for a given input and chunk count on any number of threads, however they are scheduled
+(the kinetic energy too: fixed blocks, added in order).  After a run's first step, the
+pair pass also ends each grain's previous step just before its pairs need it
 (pair_forces with ``finish``), so a step sweeps the grains once.
+
+Handing the chunks to the threads as they come free (an atomic counter) was tried and not
+kept: beside a busy process it was no faster (a descheduled thread still holds up the end
+of every parallel loop), and alone it measured slower (benchmarks/README.md, bench_load.py);
+the engine runs fewer threads instead while the cores are shared (engine.CoreShare).
 
 The pair pass (pair_forces) runs the contact law over blocks of BLOCK pairs as SIMD code
 (4 pairs per AVX2 instruction), into a scratch, and then adds the block's results into the
@@ -231,9 +240,9 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
     ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
     if finish:
-        _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
         for c in prange(nch):
             g0 = 0 if c == 0 else owner_end[c - 1]
+            _take_halos(c, g0, owner_end[c], ff, tf, load_next, owner_end, halo_f, halo_t)
             first_bad, first_moved = _finish_grains(g0, min(reached[c], owner_end[c]), dt, xf, vf, wf, ff, tf, ef,
                                                     has_ext, inv_m, inv_i, rf, norm, load, load_next, limit2)
             counts[c, 0] = first_bad
@@ -409,22 +418,26 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     return 0, 0
 
 
-@njit(cache=True)
-def _add_halos(f, t, load_next, owner_end, halo_f, halo_t):
-    """Add each chunk's halo into the grains it belongs to, in chunk order, and clear it
-    (serial: the halos hold a few layers of grains)."""
-    n = f.shape[0]
-    for c in range(owner_end.shape[0]):
-        start = owner_end[c]
-        for o in range(min(halo_f.shape[1], n - start)):
-            i = start + o
+@njit(cache=True, inline="always")
+def _take_halos(c, g0, g1, f, t, load_next, owner_end, halo_f, halo_t):
+    """Add into chunk c's grains g0 … g1 − 1 (flat N×3 f, t) what the chunks before it left
+    in their halos, chunk by chunk in chunk order, and clear those halo entries.  Every
+    halo entry belongs to one grain and so to one chunk: the chunks can do this in
+    parallel, and each grain gets the same sums in the same order as from a serial loop."""
+    width = halo_f.shape[1]
+    for s in range(c):
+        start = owner_end[s]
+        lo = max(g0, start)
+        hi = min(g1, start + width)
+        for i in range(lo, hi):
+            o = i - start
             for k in range(3):
-                f[i, k] += halo_f[c, o, k]
-                t[i, k] += halo_t[c, o, k]
-                halo_f[c, o, k] = 0.0
-                halo_t[c, o, k] = 0.0
-            load_next[i] += halo_f[c, o, 3]
-            halo_f[c, o, 3] = 0.0
+                f[3 * i + k] += halo_f[s, o, k]
+                t[3 * i + k] += halo_t[s, o, k]
+                halo_f[s, o, k] = 0.0
+                halo_t[s, o, k] = 0.0
+            load_next[i] += halo_f[s, o, 3]
+            halo_f[s, o, 3] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -448,15 +461,15 @@ def _finish_grain(i, hdt, v, w, f, t, inv_m, inv_i, norm, load, load_next):
 
 @njit(cache=True, parallel=True)
 def finish_kick(dt, v, w, f, t, inv_m, inv_i, norm, load, load_next, owner_end, halo_f, halo_t, counts):
-    """Complete the forces with the halos and give the second half kick.  Returns the
-    number of grains with a non-finite force or torque."""
-    _add_halos(f, t, load_next, owner_end, halo_f, halo_t)
-    n = v.shape[0]
-    nch = counts.shape[0]
+    """Complete the forces with the halos and give the second half kick, chunk by chunk.
+    Returns the number of grains with a non-finite force or torque."""
+    nch = owner_end.shape[0]
     vf, wf, ff, tf = v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
     for c in prange(nch):
+        g0 = 0 if c == 0 else owner_end[c - 1]
+        _take_halos(c, g0, owner_end[c], ff, tf, load_next, owner_end, halo_f, halo_t)
         bad = 0
-        for i in range(np.uint64(c * n // nch), np.uint64((c + 1) * n // nch)):
+        for i in range(np.uint64(g0), np.uint64(owner_end[c])):
             bad += _finish_grain(i, 0.5 * dt, vf, wf, ff, tf, inv_m, inv_i, norm, load, load_next)
         counts[c, 0] = bad
     return counts[:, 0].sum()
@@ -577,15 +590,51 @@ def close_pairs(x, v, w, radius, pi, pj, sx, sy, lx, ly, p, g, acc, dt):
         acc[DISS_TWISTING] += pw[3] * dt
 
 
+KE_BLOCK = 4096  # grains per partial sum of kinetic_energies
+
+
 @njit(cache=True, parallel=True)
 def kinetic_energies(v, w, masses, inertia):
-    """(translational, rotational) kinetic energy [J]."""
+    """(translational, rotational) kinetic energy [J]: partial sums over fixed blocks of
+    KE_BLOCK grains, added in block order (a prange reduction's partial sums would
+    depend on the thread count)."""
+    n = v.shape[0]
+    nb = (n + KE_BLOCK - 1) // KE_BLOCK
+    part = np.zeros((nb, 2))
+    for b in prange(nb):
+        et = 0.0
+        er = 0.0
+        for i in range(b * KE_BLOCK, min(n, (b + 1) * KE_BLOCK)):
+            et += 0.5 * masses[i] * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+            er += 0.5 * inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+        part[b, 0] = et
+        part[b, 1] = er
     et = 0.0
     er = 0.0
-    for i in prange(v.shape[0]):
-        et += 0.5 * masses[i] * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
-        er += 0.5 * inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+    for b in range(nb):
+        et += part[b, 0]
+        er += part[b, 1]
     return et, er
+
+
+# The work chunks: a power of two (so that 2, 4, 8 … threads share them evenly), at most
+# MAX_CHUNKS and at most one per MIN_CHUNK_GRAINS grains, and fewer while their halos
+# together would hold more than HALO_SHARE of the grains (a chunk much shorter than a
+# layer of the grain order would send most of its forces through its halo).
+MIN_CHUNK_GRAINS = 256
+MAX_CHUNKS = 64
+HALO_SHARE = 0.25
+
+
+def chunk_count(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int) -> int:
+    """The number of work chunks for a pair list: a function of the list alone, never of
+    the thread count, so that the results are the same bits on any number of threads."""
+    n = 1
+    while 2 * n <= min(MAX_CHUNKS, n_grains // MIN_CHUNK_GRAINS):
+        n *= 2
+    while n > 1 and n * pair_chunks(pair_i, pair_j, n_grains, n)[2] > HALO_SHARE * n_grains:
+        n //= 2
+    return n
 
 
 def pair_chunks(pair_i: np.ndarray, pair_j: np.ndarray, n_grains: int, n_chunks: int):
