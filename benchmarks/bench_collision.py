@@ -16,12 +16,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+
+# the thread counts asked for, even if other processes use the cores (engine/cpu/engine.CoreShare)
+os.environ.setdefault("ADEM_ADAPT_THREADS", "0")
 
 import adem  # noqa: E402
 from adem.experiments import runs  # noqa: E402

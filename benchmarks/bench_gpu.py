@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import sys
@@ -33,6 +32,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+
+# the thread counts asked for, even if other processes use the cores (engine/cpu/engine.CoreShare)
+os.environ.setdefault("ADEM_ADAPT_THREADS", "0")
 
 import adem  # noqa: E402
 from bench_throughput import DT, build_slab, log  # noqa: E402
