@@ -24,7 +24,12 @@ from ..geometry import check_box, grid_shape, shifts_in_lengths
 from . import kernels as k
 
 BATCH = 64          # steps launched before the host reads the status flags
-_KINDS = ("start", "forces", "finish")
+
+
+def _slots_for(count: int) -> int:
+    """Neighbour slots per grain for a grain with ``count`` partners: a quarter more,
+    rounded up to a multiple of 8."""
+    return 8 * ((count * 5 // 4 + 7) // 8)
 
 
 def _mirror(memory: np.ndarray) -> np.ndarray:
@@ -78,6 +83,7 @@ class CudaEngine(Engine):
             start += len(state)
         self.n = start
         self.offsets = np.array([b.start for b in self.bodies] + [self.n], dtype=np.int64)
+        self._body_of = np.repeat(np.arange(len(self.bodies), dtype=np.int32), np.diff(self.offsets))  # per grain
         self._d_offsets = cuda.to_device(self.offsets)
         self._lengths = np.array([b.box.lengths for b in self.bodies])
         self._d_box = cuda.to_device(self._lengths)
@@ -122,7 +128,7 @@ class CudaEngine(Engine):
         self._images = dev(seen["images"].T)
         self._radius = dev(seen["radii"])
         self._immobile = dev(immobile.astype(np.uint8))
-        self._body = dev(np.repeat(np.arange(len(self.bodies), dtype=np.int32), np.diff(self.offsets)))
+        self._body = dev(self._body_of)
         self.inv_m = np.where(immobile, 0.0, 1.0 / masses)
         self.inv_i = np.where(immobile, 0.0, 1.0 / inertia)
         self._inv_m, self._inv_i = dev(self.inv_m), dev(self.inv_i)
@@ -176,8 +182,8 @@ class CudaEngine(Engine):
         shape = k.launch_shape(n)
         if close:
             k.close_pairs[shape](n, self.dt, self._x, self._v, self._w, self._radius, self._body,
-                                             self._d_box, self._d_params, self._nbr, self._nsx, self._nsy, self._nsz,
-                                             self._ncount, self._memory, self._part)
+                                 self._d_box, self._d_params, self._nbr, self._nsx, self._nsy, self._nsz,
+                                 self._ncount, self._memory, self._part)
         k.wrap[shape](n, self._x, self._images, self._body, self._d_box, self._d_periodic)
         nb = len(self.bodies)
         d_lo = cuda.to_device(np.full((nb, 3), np.inf))
@@ -216,7 +222,7 @@ class CudaEngine(Engine):
             most = int(overflow.copy_to_host()[0])
             if most == 0:
                 break
-            self.slots = 8 * ((most * 5 // 4 + 7) // 8)
+            self.slots = _slots_for(most)
         self._memory = cuda.to_device(np.zeros((contact.N_MEMORY, self.slots, n), np.float32))
         self._x_ref = cuda.device_array_like(self._x)
         self._x_ref.copy_to_device(self._x)
@@ -225,7 +231,6 @@ class CudaEngine(Engine):
 
     def rebuild(self) -> None:
         self._rebuild()
-        self._changed()
 
     def _half_list(self) -> tuple:
         """The listed pairs once, i < j (device order = the user's), sorted by i: (i, j, j's
@@ -239,19 +244,21 @@ class CudaEngine(Engine):
         shifts = np.stack([t.copy_to_host()[ks, iis] for t in (self._nsx, self._nsy, self._nsz)], axis=1)
         return iis.astype(np.int32), nbr[ks, iis], shifts, ks
 
+    def _friction_norms(self) -> np.ndarray:
+        """Each grain's √Δt ‖C_g‖ (contact.grain_damping_norm, with its body's damping constants)."""
+        params = np.array([b.params for b in self.bodies])[self._body_of]
+        return math.sqrt(self.dt) * contact.grain_damping_norm(self.inv_m, self.inv_i, self._seen["radii"],
+                                                              params[:, 5], params[:, 6], params[:, 7])
+
+    def _set_loads(self, norm: np.ndarray, load: np.ndarray) -> None:
+        self._norm, self._load, self._load_new = (cuda.to_device(a) for a in (norm, load, load))
+
     def _start_loads(self) -> None:
         """Friction norms and the first stability loads (as the CPU engine: contact.py)."""
-        body = np.repeat(np.arange(len(self.bodies)), np.diff(self.offsets))
-        params = np.array([b.params for b in self.bodies])[body]
-        radii = self._seen["radii"]
-        self.norm = math.sqrt(self.dt) * contact.grain_damping_norm(self.inv_m, self.inv_i, radii,
-                                                                   params[:, 5], params[:, 6], params[:, 7])
+        norm = self._friction_norms()
         pi, pj, shifts, _ = self._half_list()
         touching = self._overlaps(pi, pj, shifts) > 0.0
-        load = contact.stability_loads(self.norm, pi[touching], pj[touching])
-        self._norm = cuda.to_device(self.norm)
-        self._load = cuda.to_device(load)
-        self._load_new = cuda.to_device(load)
+        self._set_loads(norm, contact.stability_loads(norm, pi[touching], pj[touching]))
 
     def _overlaps(self, pi, pj, shifts) -> np.ndarray:
         """δ = R_i + R_j − |x_j + s L − x_i| of the pairs (pi, pj) with j's shifts s (pairs, 3)
@@ -283,17 +290,16 @@ class CudaEngine(Engine):
         for q, kind in enumerate(kinds, start=1):
             if kind == "forces" or kind == "evaluate_forces":
                 k.forces[shape](q, self._gate, self._flags, n, self.dt if kind == "forces" else 0.0,
-                                            self._x, self._v, self._w, self._f, self._t, self._f_ext, self._radius,
-                                            self._immobile, self._body, self._d_box, self._d_params, self._nbr,
-                                            self._nsx, self._nsy, self._nsz, self._ncount, self._memory, self._norm,
-                                            self._load,
-                                            self._load_new, self._part, self.max_overlap)
+                                self._x, self._v, self._w, self._f, self._t, self._f_ext, self._radius,
+                                self._immobile, self._body, self._d_box, self._d_params, self._nbr,
+                                self._nsx, self._nsy, self._nsz, self._ncount, self._memory, self._norm,
+                                self._load, self._load_new, self._part, self.max_overlap)
             else:
                 second = kind in ("finish", "final")
                 first = kind in ("start", "finish")
                 k.integrate[shape](q, self._gate, self._flags, n, self.dt, second, first, self._x, self._v,
-                                               self._w, self._f, self._t, self._inv_m, self._inv_i, self._load,
-                                               self._load_new, self._x_ref, self.limit2)
+                                   self._w, self._f, self._t, self._inv_m, self._inv_i, self._load,
+                                   self._load_new, self._x_ref, self.limit2)
         flags = self._flags.copy_to_host()[1:len(kinds) + 1]
         raised = np.flatnonzero(flags)
         self._changed()
@@ -408,7 +414,7 @@ class CudaEngine(Engine):
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         by_row = np.argsort(rows, kind="stable")
         counts = np.bincount(rows, minlength=self.n)
-        self.slots = max(self.slots, 8 * ((int(counts.max(initial=0)) * 5 // 4 + 7) // 8))
+        self.slots = max(self.slots, _slots_for(int(counts.max(initial=0))))
         slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
         nbr = np.zeros((self.slots, self.n), np.int32)
         table_shifts = np.zeros((3, self.slots, self.n), np.int8)
@@ -422,8 +428,4 @@ class CudaEngine(Engine):
         self._ncount, self._memory = dev(counts.astype(np.int32)), dev(memory)
         self._x_ref = dev(np.ascontiguousarray(x_ref.T))
         self._part = dev(part)
-        body = np.repeat(np.arange(len(self.bodies)), np.diff(self.offsets))
-        params = np.array([b.params for b in self.bodies])[body]
-        self.norm = math.sqrt(self.dt) * contact.grain_damping_norm(self.inv_m, self.inv_i, self._seen["radii"],
-                                                                   params[:, 5], params[:, 6], params[:, 7])
-        self._norm, self._load, self._load_new = dev(self.norm), dev(load), dev(load)
+        self._set_loads(self._friction_norms(), load)
