@@ -63,18 +63,20 @@ def _swap_remove(bag, grain):
     bag.pop()
 
 
-def slow_build(n_target, seed, box=None, max_failed=50):
-    """§4 step by step with Python lists; box = (lx, ly, lz) [m] or None (unconfined).
+def slow_build(n_target, seed, box=None, max_failed=50, periodic_z=False):
+    """§4 step by step with Python lists; box = (lx, ly, lz) [m] or None (unconfined);
+    ``periodic_z``: z wraps too, with no confining faces.
 
     Returns the (n, 3) positions placed before the target was reached or every grain retired.
     """
     rng = np.random.default_rng(seed)
-    periods = np.zeros(3) if box is None else np.array([box[0], box[1], 0.0])
+    periods = np.zeros(3) if box is None else np.array([box[0], box[1], box[2] if periodic_z else 0.0])
     if box is None:
         positions = [np.zeros(3)]
     else:
         u = rng.random(3)
-        positions = [np.array([u[0] * box[0], u[1] * box[1], R + u[2] * (box[2] - 2.0 * R)])]
+        z = u[2] * box[2] if periodic_z else R + u[2] * (box[2] - 2.0 * R)
+        positions = [np.array([u[0] * box[0], u[1] * box[1], z])]
     counts, bags, active = [1], defaultdict(list), {0}
     bags[1].append(0)
 
@@ -92,12 +94,12 @@ def slow_build(n_target, seed, box=None, max_failed=50):
             sin_t = math.sqrt(1.0 - cos_t * cos_t)
             x = positions[parent] + BOND * sin_t * np.array([math.cos(phi), math.sin(phi), 0.0])
             x[2] = positions[parent][2] + BOND * cos_t
-            for axis in (0, 1):
+            for axis in (0, 1, 2):
                 if periods[axis] > 0 and x[axis] < 0.0:
                     x[axis] += periods[axis]
                 if periods[axis] > 0 and x[axis] >= periods[axis]:
                     x[axis] -= periods[axis]
-            if box is not None and not R <= x[2] <= box[2] - R:
+            if box is not None and not periodic_z and not R <= x[2] <= box[2] - R:
                 continue
             d2 = distances2(x)
             d2[parent] = np.inf
@@ -207,6 +209,45 @@ def test_fast_builder_makes_the_same_choices_as_the_slow_reference(length, width
     body = porous_cuboid(length, width, filling, seed=seed)
     slow = slow_build(body.n, seed, box=(body.box.lx, body.box.ly, body.box.lz))
     np.testing.assert_array_equal(body.state.positions, slow)
+
+
+# --- 5b. a body filling a box periodic in x, y and z (the isotropic compression) -----
+
+@pytest.fixture(scope="module")
+def periodic_body():
+    """φ = 0.25 in 14R × 12R × 16R, periodic along every axis."""
+    return porous_cuboid(length=16, width=14, depth=12, filling=0.25, seed=7, periodic_z=True)
+
+
+def test_fully_periodic_cuboid_has_the_exact_count_and_fills_the_periodic_cell(periodic_body):
+    body, box = periodic_body, periodic_body.box
+    assert box.periodic == (True, True, True) and (box.lx, box.ly, box.lz) == pytest.approx((14 * R, 12 * R, 16 * R))
+    assert body.n == round(0.25 * 14 * 12 * 16 * R**3 / V_GRAIN)
+    assert body.parameters["periodic_z"] is True
+    x = body.state.positions
+    assert np.all((x >= 0) & (x < [box.lx, box.ly, box.lz]))
+    assert x[:, 2].min() < R and x[:, 2].max() > box.lz - R           # no confining faces along z
+
+
+def test_fully_periodic_cuboid_is_bonded_at_equilibrium_without_overlaps_across_any_boundary(periodic_body):
+    box = periodic_body.box
+    d = separations(periodic_body.state.positions, (box.lx, box.ly, box.lz)) + np.eye(periodic_body.n) * 10 * R
+    assert 2.0 * R - d.min() <= DELTA_EQ + ROUND_OFF
+    assert np.all(np.abs(d - BOND).min(axis=1)[1:] <= 1e-12 * BOND)
+    assert contact_components(d) == 1
+    across_z = separations(periodic_body.state.positions, (box.lx, box.ly, 0.0))
+    assert np.any((d < 2.0 * R) & (across_z > 2.0 * R))               # some bonds cross z = 0
+
+
+def test_fully_periodic_cuboid_makes_the_same_choices_as_the_slow_reference(periodic_body):
+    box = periodic_body.box
+    slow = slow_build(periodic_body.n, 7, box=(box.lx, box.ly, box.lz), periodic_z=True)
+    np.testing.assert_array_equal(periodic_body.state.positions, slow)
+
+
+def test_fully_periodic_cuboid_needs_two_diameters_along_z():
+    with pytest.raises(ValueError, match="length"):
+        porous_cuboid(3, 10, 0.2, seed=1, periodic_z=True)
 
 
 def test_fast_builder_stops_where_the_slow_reference_runs_out_of_grains():

@@ -392,10 +392,13 @@ def _open_state(positions, radius, material):
 # --- public builders ----------------------------------------------------------------
 
 def porous_cuboid(length, width, filling, seed, *, depth=None, material: Material = Material.silica(),
-                  radius=None, units: str = "radii", max_failed_directions: int = 50) -> Body:
-    """A porous slab of prescribed global filling factor, periodic in x and y.
+                  radius=None, units: str = "radii", max_failed_directions: int = 50,
+                  periodic_z: bool = False) -> Body:
+    """A porous slab of prescribed global filling factor, periodic in x and y (and in z
+    with ``periodic_z``).
 
-    length : extent L_z along z (the confined direction, the body lies in z ∈ [0, L_z])
+    length : extent L_z along z (the confined direction, the body lies in z ∈ [0, L_z];
+             with ``periodic_z`` the period along z)
     width  : extent L_x along x (periodic)
     depth  : extent L_y along y (periodic); default ``width``
     units  : "radii" (default) — lengths in grain radii R; "m" — lengths in metres
@@ -403,9 +406,13 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     seed   : non-negative int seeding the random stream (same seed → same body)
     material, radius : grain material; radius [m] overrides ``material.radius``
     max_failed_directions : failed directions after which a grain is retired (module docs)
+    periodic_z : a body that fills a box periodic in x, y and z (the isotropic compression):
+             no confining faces; centres in z ∈ [0, L_z), the minimum image along z too for
+             overlaps and local counts, L_z ≥ 4R; the first grain's z is u₃ L_z
 
     Returns a :class:`Body` whose state holds N mobile grains at rest in
-    ``Box(L_x, L_y, L_z)``, each wholly inside z ∈ [0, L_z].  Raises :class:`BuildError`
+    ``Box(L_x, L_y, L_z)``, each wholly inside z ∈ [0, L_z] (``Box(L_x, L_y, L_z,
+    periodic=(True, True, True))`` with ``periodic_z``).  Raises :class:`BuildError`
     when every grain is retired before N grains are placed.
     """
     r, bond = _grain_geometry(material, radius)
@@ -417,7 +424,8 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     ly = _check_positive("depth", width if depth is None else depth) * scale
     if lz < 2.0 * r:
         raise ValueError(f"length must be at least one grain diameter (2R = {2 * r:.4g} m), got {lz:.4g} m")
-    for name, value in (("width", lx), ("depth", ly)):
+    periodic_z = bool(periodic_z)
+    for name, value in (("width", lx), ("depth", ly)) + ((("length", lz),) if periodic_z else ()):
         if value < 4.0 * r:
             raise ValueError(f"{name} must be at least two grain diameters (4R = {4 * r:.4g} m) so that the "
                              f"minimum image sees every overlap, got {value:.4g} m")
@@ -432,14 +440,16 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     rng = np.random.default_rng(seed)
     positions = np.empty((n_target, 3))
     u = rng.random(3)
-    positions[0] = (u[0] * lx, u[1] * ly, r + u[2] * (lz - 2.0 * r))
+    positions[0] = (u[0] * lx, u[1] * ly, u[2] * lz if periodic_z else r + u[2] * (lz - 2.0 * r))
     ncell = [max(1, int(edge // (2.0 * r))) for edge in (lx, ly, lz)]
-    grid = ([lx / ncell[0], ly / ncell[1], lz / ncell[2]], ncell, [True, True, False], [lx, ly, 0.0])
-    n = _run_growth(positions, r, bond, max_failed, rng, grid, (r, lz - r))
+    grid = ([lx / ncell[0], ly / ncell[1], lz / ncell[2]], ncell, [True, True, periodic_z],
+            [lx, ly, lz if periodic_z else 0.0])
+    n = _run_growth(positions, r, bond, max_failed, rng, grid, (-math.inf, math.inf) if periodic_z else (r, lz - r))
     _check_reached("porous_cuboid", n, n_target, filling, max_failed, volume, r)
     parameters = dict(builder="porous_cuboid", length=lz, width=lx, depth=ly, radius=r, bond_length=bond,
-                      n_target=n_target, max_failed_directions=max_failed, material=material.to_dict())
-    state = State(positions, r, Box(lx, ly, lz), densities=material.density)
+                      n_target=n_target, max_failed_directions=max_failed, material=material.to_dict(),
+                      periodic_z=periodic_z)
+    state = State(positions, r, Box(lx, ly, lz, periodic=(True, True, periodic_z)), densities=material.density)
     return Body(state=state, seed=seed, parameters=parameters, filling_target=filling)
 
 
