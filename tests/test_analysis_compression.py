@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from adem import Box
-from adem.analysis import (branch_vectors, compare_curves, fit_compression_law, fit_power_law,
-                           piston_pressure, stress_tensor)
+from adem.analysis import (bin_means, branch_vectors, compare_curves, fit_compression_law, fit_power_law,
+                           piston_pressure, stress_tensor, wall_branches)
 
 R = 0.76e-6
 M_RED = 54e9 / (2 * (1 - 0.17**2))                      # reduced modulus of silica [Pa]
@@ -68,6 +68,37 @@ def test_piston_pressure_is_the_normal_force_per_area():
     assert piston_pressure(forces.sum(0), 1e-10, normal=(0, 0, -3)) == pytest.approx(-5e-7 / 1e-10)
     with pytest.raises(ValueError, match="area"):
         piston_pressure(forces, -1.0)
+
+
+def test_a_column_between_two_walls_has_sigma_zz_minus_the_piston_pressure():
+    """Floor grain, three mobile grains, piston grain stacked along z, every contact pressed
+    with F: with the wall contacts' branches cut at the contact point, Σ r_z F_z = F H, so
+    σ_zz = −F / A over V = A H (H = 6R between the floor's top and the piston's bottom)."""
+    f, area = 3e-7, (4 * R) ** 2
+    z = np.array([-1.0, 1.0, 3.0, 5.0, 7.0]) * R
+    immobile = np.array([True, False, False, False, True])
+    i, j = np.arange(4), np.arange(1, 5)
+    r = np.column_stack([np.zeros(4), np.zeros(4), z[j] - z[i]])
+    cut = wall_branches(i, j, r, np.full(5, R), immobile)
+    assert cut[:, 2] == pytest.approx([R, 2 * R, 2 * R, R], rel=1e-12)
+    stress = stress_tensor(cut, np.tile([0.0, 0.0, f], (4, 1)), area * 6 * R)
+    assert stress.tensor[2, 2] == pytest.approx(-piston_pressure([0.0, 0.0, f], area), rel=1e-12)
+    big = wall_branches([0, 1], [1, 2], r[:2], np.array([R, 2 * R, R]), np.array([True, False, True]))
+    assert big[:, 2] == pytest.approx([2 / 3 * r[0, 2], 2 / 3 * r[1, 2]], rel=1e-12)    # R_m / (R_i + R_j)
+    assert not wall_branches([0], [4], r[:1], np.full(5, R), immobile).any()           # two wall grains: none
+
+
+def test_bin_means_average_a_curve_in_bins_of_ln_phi():
+    phi = np.geomspace(0.1, 0.4, 400)                                 # 100 rows per bin of 4
+    binned = bin_means(phi, {"p": phi**3, "one": np.ones_like(phi)}, 4)
+    assert binned["rows"].tolist() == [100, 100, 100, 100]
+    assert binned["filling"] == pytest.approx([phi[k:k + 100].mean() for k in range(0, 400, 100)], rel=1e-12)
+    assert binned["p"] == pytest.approx([np.mean(phi[k:k + 100] ** 3) for k in range(0, 400, 100)], rel=1e-12)
+    assert np.all(binned["one"] == 1.0)
+    gap = bin_means(np.r_[0.1, 0.11, 0.4], {"p": np.array([1.0, 3.0, 5.0])}, 6)   # empty bins left out
+    assert gap["rows"].tolist() == [2, 1] and gap["p"].tolist() == [2.0, 5.0]
+    with pytest.raises(ValueError, match="bins"):
+        bin_means(phi, {}, 0)
 
 
 # --------------------------------------------------------------------------- fits of P(φ)

@@ -9,7 +9,7 @@ from .collision import (OUTCOMES, CollisionFragments, CollisionOutcome, OutcomeT
                         filling_factor_gyration, filling_factor_hull, growth_efficiency, restitution)
 from .compression import (CompressionLawFit, CurveComparison, PowerLawFit, Stress, branch_vectors,
                           compare_curves, fit_compression_law, fit_power_law, piston_pressure,
-                          stress_tensor)
+                          stress_tensor, wall_branches, bin_means)
 from .fits import (LinearFit, ProfileFit, VelocityLawFit, fit_linear_profile, fit_velocity_law,
                    linear_fit)
 from .fragments import Fragments, contact_pairs, fragments, minimum_image
@@ -31,4 +31,5 @@ __all__ = ["LinearFit", "ProfileFit", "VelocityLawFit", "linear_fit", "fit_linea
            "filling_factor_gyration", "filling_factor_hull", "growth_efficiency", "restitution",
            # compression (issue 20)
            "CompressionLawFit", "CurveComparison", "PowerLawFit", "Stress", "branch_vectors",
-           "compare_curves", "fit_compression_law", "fit_power_law", "piston_pressure", "stress_tensor"]
+           "compare_curves", "fit_compression_law", "fit_power_law", "piston_pressure", "stress_tensor",
+           "wall_branches", "bin_means"]

@@ -23,7 +23,7 @@ from .fragments import minimum_image
 
 __all__ = ["Stress", "stress_tensor", "branch_vectors", "piston_pressure", "PowerLawFit",
            "fit_power_law", "CompressionLawFit", "fit_compression_law", "CurveComparison",
-           "compare_curves"]
+           "compare_curves", "wall_branches", "bin_means"]
 
 
 # --------------------------------------------------------------------------- stress
@@ -260,3 +260,45 @@ def compare_curves(phi_a, pressure_a, phi_b, pressure_b, phi_range=None) -> Curv
     rel = np.abs(a - b) / np.abs(b)
     k = int(np.argmax(rel))
     return CurveComparison(float(rel[k]), float(grid[k]), float(lo), float(hi), int(grid.size))
+
+
+# --------------------------------------------------------------------------- the grains' stress by a wall
+def wall_branches(i, j, branches, radii, immobile) -> np.ndarray:
+    """Branch vectors [m] for the stress of the mobile grains alone (Love–Weber): a pair of
+    mobile grains keeps its whole r_ij; a contact of a mobile grain m with an immobile one
+    (a wall grain) keeps the part from m's centre to the contact point, R_m / (R_i + R_j)
+    of r_ij (the wall's force then acts at the boundary of the grains' volume); a pair of
+    immobile grains (which do not interact) gets 0.
+
+    i, j (P,) : the pairs' grain indices;  branches (P, 3) : r_ij = x_j − x_i [m];  radii (N,)
+    [m] and immobile (N,) bool of every grain.  Pass the result to :func:`stress_tensor`
+    with the forces of the same pairs."""
+    i, j = np.asarray(i), np.asarray(j)
+    radii, immobile = np.asarray(radii, dtype=np.float64), np.asarray(immobile, dtype=bool)
+    wall_i, wall_j = immobile[i], immobile[j]
+    part = np.where(wall_i, radii[j], radii[i]) / (radii[i] + radii[j])
+    weight = np.where(wall_i & wall_j, 0.0, np.where(wall_i | wall_j, part, 1.0))
+    return np.asarray(branches, dtype=np.float64) * weight[:, None]
+
+
+def bin_means(phi, columns: dict, bins: int) -> dict:
+    """A noisy curve against φ averaged in ``bins`` bins evenly spaced in ln φ from its
+    lowest to its highest φ: per non-empty bin the mean φ (``filling``), the mean of every
+    array in ``columns`` (name → (N,) values at the same rows as ``phi``) and the number of
+    rows (``rows``).  Non-finite φ are left out."""
+    phi = np.asarray(phi, dtype=np.float64)
+    if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 1:
+        raise ValueError(f"bins must be an int >= 1, got {bins!r}")
+    ok = np.isfinite(phi) & (phi > 0)
+    if not ok.any():
+        return {"filling": np.array([]), **{k: np.array([]) for k in columns}, "rows": np.array([], np.int64)}
+    edges = np.geomspace(phi[ok].min(), phi[ok].max(), bins + 1) if np.ptp(phi[ok]) > 0 else phi[ok][:1].repeat(2)
+    index = np.clip(np.searchsorted(edges, phi[ok], side="right") - 1, 0, max(edges.size - 2, 0))
+    rows = np.bincount(index, minlength=edges.size - 1)
+    full = rows > 0
+
+    def mean(values):
+        return (np.bincount(index, weights=np.asarray(values, dtype=np.float64)[ok], minlength=rows.size)[full]
+                / rows[full])
+
+    return {"filling": mean(phi), **{k: mean(v) for k, v in columns.items()}, "rows": rows[full]}
