@@ -145,7 +145,7 @@ BAD = [
     ({"target": {"shape": "bpca", "grains": 10, "radius": 5}}, "target.radius does not apply to target.shape = 'bpca'"),
     ({"target": {"shape": "file", "file": "/nonexistent/body.h5"}}, "target.file .* does not exist"),
     ({"impact": {"velocity": 1.0}}, r"section \[impact\] belongs to scenario.kind = 'impact'"),
-    ({"scenario": {"kind": "wall"}}, "scenario.kind: expected 'impact' or 'collision', got 'wall'"),
+    ({"scenario": {"kind": "wall"}}, "scenario.kind: expected 'impact' or 'collision' or 'compression', got 'wall'"),
     ({"collision": {"velocity": 1.0, "orientation": "mirror"}, "projectile": {"shape": "bpca", "grains": 12}},
      "mirror.*differ in grains"),
 ]

@@ -183,6 +183,70 @@ def fragments_against_time(series: dict, total_mass: float):
     return fig
 
 
+def _loaded(ax, phi, pressure, style, label, **kw) -> None:
+    """P(φ) where P > 0 (log axes)."""
+    phi, pressure = np.asarray(phi, dtype=float), np.asarray(pressure, dtype=float)
+    keep = pressure > 0
+    ax.plot(phi[keep], pressure[keep], style, label=label, **kw)
+
+
+def pressure_curve(results: dict):
+    """P(φ) of a compression on log axes (every recorded row, and binned), with its fits;
+    uniaxial: −σ_zz and the piston pressure; with the quasi-static check: P(φ) at half the
+    rate."""
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    curve, fits = results["curve"], results["fits"]
+    bins = results["binned"]
+    _loaded(ax, curve["filling"], curve["pressure"], "C0-", "P = −tr σ / 3 (every row)", lw=0.5, alpha=0.4)
+    _loaded(ax, bins["filling"], bins["pressure"], "C0o-", "P, binned", ms=3, lw=1.2)
+    if "piston_pressure" in bins:
+        _loaded(ax, bins["filling"], bins["piston_pressure"], "C3s-", "piston F_z / A, binned", ms=3, lw=0.8)
+        _loaded(ax, curve["filling"], -np.asarray(curve["sigma_zz"]), "C2-", "−σ_zz (every row)", lw=0.5, alpha=0.4)
+    qs = results.get("quasi_static") or {}
+    if qs.get("filling") is not None:
+        _loaded(ax, qs["filling"], qs["pressure"], "C1^:", f"P at half the rate ({qs['rate']:.3g}), binned", ms=3)
+    if fits["n_points"]:
+        phi = np.linspace(fits["phi_min"], fits["phi_max_data"], 100)
+        law, power = fits["compression_law"], fits["power_law"]
+        if law["c"] is not None:
+            ax.plot(phi, law["c"] * (1 / phi - 1 / law["phi_max"]) ** -3, "k--", lw=1,
+                    label=f"C (1/φ − 1/φ_max)⁻³: C = {law['c']:.3g} Pa, φ_max = {law['phi_max']:.3g}")
+        if power["p0"] is not None:
+            ax.plot(phi, power["p0"] * phi ** power["exponent"], "k:", lw=1,
+                    label=f"P0 φ^n: n = {power['exponent']:.3g} ± {power['exponent_error']:.2g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("filling factor φ")
+    ax.set_ylabel("pressure [Pa]")
+    ax.set_title(f"{results['mode']} compression", fontsize=9)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def coordination_curve(results: dict):
+    """The coordination number Z(φ) of a compression."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(results["curve"]["filling"], results["curve"]["coordination"], "C0-")
+    ax.set_xlabel("filling factor φ")
+    ax.set_ylabel("contacts per grain Z")
+    return fig
+
+
+def compression_energy(results: dict):
+    """The energy dissipated by each channel (and in all) against φ; the title gives the
+    work done on the grains and the energy stored (Δ elastic + adhesive) at the end."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    curve = results["curve"]
+    for channel, values in curve["dissipated"].items():
+        ax.plot(curve["filling"], values, "k--" if channel == "total" else "-", label=f"dissipated, {channel}")
+    ax.set_xlabel("filling factor φ")
+    ax.set_ylabel("energy since t = 0 [J]")
+    ax.set_title(f"work done {results['energy']['work']:.3g} J, stored Δ(elastic + adhesive) "
+                 f"{results['energy']['stored']:.3g} J", fontsize=8)
+    ax.legend(fontsize=7)
+    return fig
+
+
 def pick(paths: list, n: int) -> list:
     if len(paths) <= n:
         return paths

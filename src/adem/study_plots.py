@@ -98,6 +98,8 @@ def plot_study(study, rows: list[dict], fits: list[dict], out_dir: str) -> tuple
         return figures, ["no finished runs: no figures"]
     if study.kind == "collision":
         return _collision_figures(study, rows, plots)
+    if study.kind == "compression":
+        return _compression_figures(study, rows, plots, out_dir)
     lookup = _fit_lookup(fits)
     vgroups = _velocity_groups(study, rows)
     many = len({s for s, _, _ in vgroups}) > 1
@@ -272,6 +274,45 @@ def _collision_figures(study, rows, plots) -> tuple[list, list[str]]:
     return figures, notes
 
 
+# ----------------------------------------------------------------------------- compression studies
+def _axes_label(study, row) -> str:
+    return ", ".join(f"{c} = {row.get(c)}" for c in study.columns) or row["name"]
+
+
+def _compression_figures(study, rows, plots, out_dir) -> tuple[list, list[str]]:
+    """The runs' binned P(φ) (log axes) and Z(φ) overlaid, one line per run."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5), gridspec_kw={"wspace": 0.3})
+    for k, row in enumerate(rows):
+        results = rundir.read_json(os.path.join(out_dir, "runs", row["name"], "results.json"))
+        bins, colour = results["binned"], f"C{k % 10}"
+        phi, pressure = np.asarray(bins["filling"], dtype=float), np.asarray(bins["pressure"], dtype=float)
+        a1.plot(phi[pressure > 0], pressure[pressure > 0], "o-", color=colour, ms=3, label=_axes_label(study, row))
+        a2.plot(results["curve"]["filling"], results["curve"]["coordination"], "-", color=colour)
+    a1.set_xscale("log")
+    a1.set_yscale("log")
+    a1.set_ylabel("pressure P = −tr σ / 3 [Pa] (binned)")
+    a1.legend(fontsize=7)
+    a2.set_ylabel("contacts per grain Z")
+    for ax in (a1, a2):
+        ax.set_xlabel("filling factor φ")
+    _save(fig, plots, "pressure_vs_filling")
+    return [("P(φ) and Z(φ) of every run (P binned in ln φ, where P > 0)", "pressure_vs_filling")], []
+
+
+def _compression_table(fits) -> list[str]:
+    """Report lines: per run the fits of P(φ) with their errors."""
+    lines = ["## Fits", "", "| series | run | points | P0 [Pa] | exponent n | C [Pa] | φ_max |", "|---" * 7 + "|"]
+    for f in fits:
+        power = (_pm(f["p0"], f["p0_error"]), _pm(f["exponent"], f["exponent_error"]))
+        law = (_pm(f["c"], f["c_error"]), _pm(f["phi_max"], f["phi_max_error"]))
+        lines.append(f"| {f['series']} | {f['name']} | {f['n']} | {' | '.join(power + law)} |")
+    reasons = [f"- {f['name']}: {law.replace('_', ' ')}: {f[f'{law}_reason']}" for f in fits
+               for law in ("power_law", "compression_law") if f.get(f"{law}_reason")]
+    return lines + ["", "P = P0 φ^n and P = C (1/φ − 1/φ_max)^−3 fitted in log P to each run's binned P(φ) "
+                    "(docs/compression.md); errors are standard errors. Also in `fits.json` and `fits.csv`.",
+                    ""] + (["Fits that failed:", ""] + reasons + [""] if reasons else [])
+
+
 def _outcome_table(study, rows) -> list[str]:
     """Report lines: per point (seeds pooled) the outcomes and f_gro mean ± standard error."""
     lines = ["## Outcomes", "", "| series | other axes | v [m/s] | B | runs | outcomes | f_gro | largest fraction |",
@@ -300,6 +341,24 @@ NAMES = {"filling_final": "⟨φ⟩ = ⟨φ̄⟩₀ + α v", "profile_fit.phi_wa
          "profile_fit.slope_a": "a against v", "length_ratio": "Z/Z₀ against v"}
 
 
+def _velocity_table(fits) -> list[str]:
+    """Report lines: the straight-line fits against the impact speed."""
+    lines = ["## Fits", ""]
+    if not fits:
+        return lines + ["No fits (see the notes).", ""]
+    group_cols = [k for k in dict.fromkeys(k for f in fits for k in f) if k not in (
+        "series", "quantity", "x", "n", "x_min", "x_max", "intercept", "intercept_error", "slope", "slope_error",
+        "phi0_bar", "phi0_bar_error", "alpha", "alpha_error")]
+    lines.append("| series | " + " | ".join(group_cols) + " | fit | n | intercept | slope [per m/s] |")
+    lines.append("|---" * (len(group_cols) + 5) + "|")
+    for f in fits:
+        lines.append(f"| {f['series']} | " + " | ".join(str(f.get(c, "")) for c in group_cols)
+                     + f" | {NAMES.get(f['quantity'], f['quantity'])} | {f['n']} | "
+                     f"{_pm(f['intercept'], f['intercept_error'])} | {_pm(f['slope'], f['slope_error'])} |")
+    return lines + ["", "For the velocity law the intercept is ⟨φ̄⟩₀ and the slope α [s/m]; errors are OLS standard "
+                    "errors (adem.analysis.linear_fit). Also in `fits.json` and `fits.csv`.", ""]
+
+
 def write_report(path: str, study, rows, fits, notes, figures, failures) -> None:
     """OUT/report.md: what ran, the fit table, the figures, the failures."""
     lines = [f"# Parameter study `{os.path.basename(study.path)}`", "",
@@ -312,21 +371,7 @@ def write_report(path: str, study, rows, fits, notes, figures, failures) -> None
                   f"(range {min(speeds):.3g} … {max(speeds):.3g}).", ""]
     if study.kind == "collision" and rows:
         lines += _outcome_table(study, rows)
-    lines += ["## Fits", ""]
-    if fits:
-        group_cols = [k for k in dict.fromkeys(k for f in fits for k in f) if k not in (
-            "series", "quantity", "x", "n", "x_min", "x_max", "intercept", "intercept_error", "slope", "slope_error",
-            "phi0_bar", "phi0_bar_error", "alpha", "alpha_error")]
-        lines.append("| series | " + " | ".join(group_cols) + " | fit | n | intercept | slope [per m/s] |")
-        lines.append("|---" * (len(group_cols) + 5) + "|")
-        for f in fits:
-            lines.append(f"| {f['series']} | " + " | ".join(str(f.get(c, "")) for c in group_cols)
-                         + f" | {NAMES.get(f['quantity'], f['quantity'])} | {f['n']} | "
-                         f"{_pm(f['intercept'], f['intercept_error'])} | {_pm(f['slope'], f['slope_error'])} |")
-        lines += ["", "For the velocity law the intercept is ⟨φ̄⟩₀ and the slope α [s/m]; errors are OLS standard "
-                  "errors (adem.analysis.linear_fit). Also in `fits.json` and `fits.csv`.", ""]
-    else:
-        lines += ["No fits (see the notes).", ""]
+    lines += _compression_table(fits) if study.kind == "compression" else _velocity_table(fits)
     lines += ["## Figures", ""]
     for title, name in figures:
         lines += [f"### {title}", "", f"![{title}](plots/{name}.png)", "", f"[PDF](plots/{name}.pdf)", ""]

@@ -44,14 +44,15 @@ COLUMNS = ["step", "time", *ENERGY_COLUMNS, "contacts", "max_overlap", "wall_for
 
 
 # ----------------------------------------------------------------------------- set-up
-def build_body(config: dict) -> State:
-    """The projectile: built by the porous builder, or read from ``aggregate.file``."""
+def build_body(config: dict, periodic_z: bool = False) -> State:
+    """The projectile: built by the porous builder (``periodic_z``: filling a box periodic
+    along z too), or read from ``aggregate.file``."""
     agg = config["aggregate"]
     material = material_from_config(config)
     if agg["file"] is not None:
         return load_body(agg["file"]).state
     return porous_cuboid(agg["length"], agg["width"], agg["filling"], agg["seed"], material=material,
-                         max_failed_directions=agg["max_failed_directions"]).state
+                         max_failed_directions=agg["max_failed_directions"], periodic_z=periodic_z).state
 
 
 def build_simulation(config: dict, body: State | None = None) -> Simulation:

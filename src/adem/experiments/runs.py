@@ -60,7 +60,8 @@ ENERGY_COLUMNS = ["kinetic_translational", "kinetic_rotational", "elastic", "adh
                   "dissipated_sliding", "dissipated_rolling", "dissipated_twisting", "total_energy"]
 """The energies by channel of adem.Simulation.observables [J], time-series columns of every scenario."""
 
-SCENARIOS = {"impact": "adem.experiments.impact", "collision": "adem.experiments.collision"}
+SCENARIOS = {"impact": "adem.experiments.impact", "collision": "adem.experiments.collision",
+             "compression": "adem.experiments.compression"}
 """``[scenario] kind`` → the module of that scenario."""
 
 
@@ -73,14 +74,15 @@ def scenario(config: dict):
     return importlib.import_module(SCENARIOS[config["scenario"]["kind"]])
 
 
-def simulation(state, config: dict, wall=None) -> Simulation:
+def simulation(state, config: dict, wall=None, **options) -> Simulation:
     """A Simulation of ``state`` (and ``wall``) with the material and the [run] engine
-    options of a resolved configuration (dt, backend, threads, skin, friction, lever arm)."""
+    options of a resolved configuration (dt, backend, threads, skin, friction, lever arm);
+    ``options`` go to Simulation as they are (e.g. strain_rate)."""
     material = material_from_config(config)
     run = config["run"]
     threads = (run["threads"] or None) if run["backend"] == "cpu" else None
     return Simulation(state, material, run["dt"], wall=wall, backend=run["backend"], skin=run["skin"] * material.radius,
-                      threads=threads, friction=run["friction"], lever_arm=run["lever_arm"])
+                      threads=threads, friction=run["friction"], lever_arm=run["lever_arm"], **options)
 
 
 # ----------------------------------------------------------------------------- run folder

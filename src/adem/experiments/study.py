@@ -23,6 +23,10 @@ configuration of ``[scenario] kind = "collision"``: ``velocity`` (collision.velo
 (collision.seed: the orientations and the bodies' default seeds), and dotted keys such as
 ``"target.grains"`` or ``"projectile.radius"``; the seeds are pooled as replicas (the
 report's outcome map in the (v, B) plane and f_gro against v, mean ± standard error).
+For ``kind = "compression"``: ``piston_velocity`` (compression.piston_velocity),
+``strain_rate`` (compression.strain_rate), ``filling`` (aggregate.filling),
+``surface_energy`` and ``seed`` (aggregate.seed); the report overlays the runs' binned
+P(φ) curves and tabulates each run's fits of P(φ) (docs/compression.md).
 
 Every point becomes the run folder ``OUT/runs/<name>`` (name from the series and the
 overrides, e.g. ``main-v0.10-phi0.20``), its resolved configuration is written to
@@ -56,7 +60,7 @@ except ImportError:  # not POSIX: no lock against two studies on one folder
 import numpy as np
 
 from ..analysis import fit_velocity_law, linear_fit
-from ..io.config import FILE_KEYS, SCENARIO_SECTIONS, SCHEMA, ConfigError, dump_toml, load_config, read_toml, resolve_config
+from ..io.config import FILE_KEYS, SCHEMA, ConfigError, dump_toml, load_config, owner_kinds, read_toml, resolve_config
 from . import rundir
 from .runs import scenario
 
@@ -68,13 +72,16 @@ KIND_ALIASES = {
                "surface_energy": "material.surface_energy", "seed": "aggregate.seed"},
     "collision": {"velocity": "collision.velocity", "impact_parameter": "collision.impact_parameter",
                   "surface_energy": "material.surface_energy", "seed": "collision.seed"},
+    "compression": {"piston_velocity": "compression.piston_velocity", "strain_rate": "compression.strain_rate",
+                    "filling": "aggregate.filling", "surface_energy": "material.surface_energy",
+                    "seed": "aggregate.seed"},
 }
 """The short axis keys of each scenario kind (that of the base configuration's [scenario])."""
 ALIASES = KIND_ALIASES["impact"]
 COLUMNS = {dotted: alias for aliases in KIND_ALIASES.values() for alias, dotted in aliases.items()}  # → table column
 SHORT = {"impact.velocity": "v", "aggregate.filling": "phi", "material.surface_energy": "gamma",
          "aggregate.seed": "seed", "collision.velocity": "v", "collision.impact_parameter": "B",
-         "collision.seed": "seed"}
+         "collision.seed": "seed", "compression.piston_velocity": "vp", "compression.strain_rate": "rate"}
 RESERVED = ("base", "series", "base_overrides")
 MAIN = "main"
 RESOURCE = "adem_run"     # a Dask worker resource: a worker with adem_run=1 runs one point at a time
@@ -166,10 +173,10 @@ def _canonical(key: str, where: str, kind: str = "impact") -> str:
     if section == "scenario":
         raise StudyError(f"{where}: {key!r} cannot be an axis or an override: a study runs the scenario of its base "
                          f"configuration")
-    owner = next((k for k, sections in SCENARIO_SECTIONS.items() if section in sections), kind)
-    if owner != kind:
-        raise StudyError(f"{where}: axis key {key!r}: [{section}] belongs to scenario.kind = {owner!r}, and the base "
-                         f"configuration's is {kind!r}")
+    owners = owner_kinds(section)
+    if owners and kind not in owners:
+        raise StudyError(f"{where}: axis key {key!r}: [{section}] belongs to scenario.kind = "
+                         f"{' or '.join(map(repr, owners))}, and the base configuration's is {kind!r}")
     return key
 
 
@@ -338,7 +345,7 @@ def run_points(items) -> dict:
 
 def _summary(results: dict, seconds: float) -> dict:
     keep = ("n_grains", "filling_initial", "filling_final", "length_ratio", "held_together", "outcome",
-            "growth_efficiency", "n_fragments", "steps", "grain_steps_per_second")
+            "growth_efficiency", "n_fragments", "pressure_final", "steps", "grain_steps_per_second")
     return {"state": "finished", "seconds": seconds, "host": os.uname().nodename, "pid": os.getpid(),
             **{k: results.get(k) for k in keep}}
 
@@ -347,6 +354,8 @@ def _brief(out: dict) -> str:
     """A run's summary for the study log."""
     if out.get("outcome") is not None:
         return f"{out['outcome']}, f_gro = {out['growth_efficiency']:.4f}, {out['n_fragments']} fragment(s)"
+    if out.get("pressure_final") is not None:
+        return f"φ {out['filling_initial']:.4f} → {out['filling_final']:.4f}, P = {out['pressure_final']:.4g} Pa"
     return (f"⟨φ⟩ {out['filling_initial']:.4f} → {out['filling_final']:.4f}, Z/Z₀ = {out['length_ratio']:.4f}, "
             f"held together: {out['held_together']}")
 
@@ -690,6 +699,8 @@ def study_fits(study: Study, rows: list[dict]) -> tuple[list[dict], list[str]]:
     """Straight-line fits against the impact speed per series and filling factor (and any other
     axis but the seed): ⟨φ⟩ = ⟨φ̄⟩₀ + α v, φ(0), a and Z/Z₀ against v.  Returns (fits, notes)."""
     fits, notes = [], []
+    if study.kind == "compression":
+        return compression_fits(study, rows), notes
     if study.kind != "impact":
         return fits, [f"a {study.kind} study: no velocity laws fitted (the outcomes and f_gro against v are in the "
                       f"figures and the table)"]
@@ -722,6 +733,33 @@ def study_fits(study: Study, rows: list[dict]) -> tuple[list[dict], list[str]]:
     return fits, notes
 
 
+COMPRESSION_FITS = {"power_law": ("p0", "p0_error", "exponent", "exponent_error"),
+                    "compression_law": ("c", "c_error", "phi_max", "phi_max_error")}
+"""The fit parameters of a compression run (results.json ``fits``) in a study's fit table."""
+
+
+def compression_fits(study: Study, rows: list[dict]) -> list[dict]:
+    """One entry per finished compression run: its axes and the fits of its P(φ) (the
+    power law and the (1/φ − 1/φ_max)^−3 form, parameters and errors, None with a reason
+    where the fit failed), taken from its results.json."""
+    fits = []
+    for row in rows:
+        fit = {"series": row["series"], "name": row["name"], **{c: row.get(c) for c in study.columns},
+               "quantity": "pressure", "n": row.get("fits.n_points")}
+        for law, names in COMPRESSION_FITS.items():
+            fit.update({n: row.get(f"fits.{law}.{n}") for n in names})
+            fit[f"{law}_reason"] = row.get(f"fits.{law}.reason")
+        fits.append(fit)
+    return fits
+
+
+def _fit_columns(study: Study) -> list[str]:
+    if study.kind == "compression":
+        return ["series", "name", *study.columns, "quantity", "n"]
+    return ["series", *[c for c in study.columns if c not in ("velocity", "seed")], "quantity", "x", "n",
+            "intercept", "intercept_error", "slope", "slope_error", "x_min", "x_max"]
+
+
 def collect_study(study: Study | str, out_dir: str, plots: bool = True) -> dict:
     """Gather the finished runs of a study folder: the table, the fits, the plots, the report."""
     study = load_study(study) if not isinstance(study, Study) else study
@@ -733,9 +771,7 @@ def collect_study(study: Study | str, out_dir: str, plots: bool = True) -> dict:
     write_table(rows, paths["table_csv"], paths["table_parquet"], columns)
     fits, notes = study_fits(study, rows)
     rundir.write_json(paths["fits_json"], {"fits": fits, "notes": notes})
-    fit_columns = ["series", *[c for c in study.columns if c not in ("velocity", "seed")], "quantity", "x", "n",
-                   "intercept", "intercept_error", "slope", "slope_error", "x_min", "x_max"]
-    write_table(fits, paths["fits_csv"], None, list(dict.fromkeys(fit_columns + _column_names(fits))))
+    write_table(fits, paths["fits_csv"], None, list(dict.fromkeys(_fit_columns(study) + _column_names(fits))))
     figures, plot_notes = [], []
     from .. import study_plots
 

@@ -113,14 +113,28 @@ def _kind(v):
     return None if v in SCENARIO_SECTIONS else " or ".join(repr(k) for k in SCENARIO_SECTIONS)
 
 
-SCENARIO_SECTIONS = {"impact": ("aggregate", "impact", "analysis"), "collision": ("target", "projectile", "collision")}
+def _rate(what: str):
+    """A check of a compression rate: a finite number > 0 (``what``: its meaning)."""
+    return lambda v: None if v > 0 and math.isfinite(v) else f"a finite number > 0 ({what})"
+
+
+def _gap(v):
+    return None if v >= 0 and math.isfinite(v) else ("a gap >= 0 in grain radii (a negative gap starts the piston "
+                                                     "inside the body)")
+
+
+SCENARIO_SECTIONS = {"impact": ("aggregate", "impact", "analysis"), "collision": ("target", "projectile", "collision"),
+                     "compression": ("aggregate", "compression")}
 """The sections of each ``[scenario] kind``; the other sections (material, scenario, run)
-apply to every kind.  A section of another kind is an error."""
+apply to every kind.  A section of another kind is an error ([aggregate] belongs to two)."""
+COMPRESSION_MODES = {"uniaxial": "piston_velocity", "isotropic": "strain_rate"}
+"""``compression.mode`` → the key of its rate."""
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "scenario": {
         "kind": Key(str, "impact", check=_kind,
-                    doc="the experiment: 'impact' (a slab on a grain wall, the default) or 'collision' (two bodies)"),
+                    doc="the experiment: 'impact' (a slab on a grain wall, the default), 'collision' (two bodies) "
+                        "or 'compression' (a porous body under a piston or in a shrinking periodic box)"),
     },
     "material": _material_keys(),
     "aggregate": {
@@ -135,6 +149,28 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "velocity": Key((int, float), None, required=True, check=_positive, doc="m/s, towards the wall"),
         "wall_lattice": Key(str, "square", check=_lattice, doc="'square' or 'hex' monolayer"),
         "gap": Key((int, float), 0.01, check=_non_negative, doc="initial gap above the wall, in grain radii"),
+    },
+    "compression": {
+        "mode": Key(str, "uniaxial", check=_one_of(*COMPRESSION_MODES),
+                    doc="'uniaxial' (a slab between a fixed grain wall and a piston) or 'isotropic' (a body "
+                        "filling a periodic box that shrinks along x, y and z)"),
+        "piston_velocity": Key((int, float), None, check=_rate("the piston's speed towards the floor, m/s"),
+                               doc="m/s, uniaxial: the piston moves at -v z"),
+        "strain_rate": Key((int, float), None, check=_rate("a shrinking rate, 1/s"),
+                           doc="1/s, isotropic: every box length shrinks as L(t) = L(0) exp(-rate t)"),
+        "target_filling": Key((int, float), None, required=True, check=_fraction,
+                              doc="stop once the filling factor reaches it (above the filling at the start)"),
+        "target_pressure": Key((int, float), None, check=_positive, doc="Pa, optional: stop once P reaches it"),
+        "gap": Key((int, float), 0.05, check=_gap,
+                   doc="uniaxial: gap between the body's top grain surface and the piston at the start, in grain "
+                       "radii"),
+        "wall_lattice": Key(str, "square", check=_lattice, doc="uniaxial: 'square' or 'hex' floor and piston"),
+        "check_rate": Key(bool, False, doc="also run at half the rate and report the largest relative difference "
+                                           "of the two P(phi) curves (quasi_static)"),
+        "bins": Key(int, 40, check=_positive,
+                    doc="P(phi) averaged in this many bins evenly spaced in ln phi, for the fits and the rate check"),
+        "fit_min_filling": Key((int, float), None, check=_fraction,
+                               doc="fit P(phi) from this filling factor up (default: every loaded bin)"),
     },
     "target": _body_keys("target"),
     "projectile": _body_keys("projectile"),
@@ -216,17 +252,20 @@ def resolve_config(raw: dict, source: str = "config") -> dict:
             raise ConfigError(f"{source}: unknown section [{section}]; known: {', '.join(SCHEMA)}")
     kind = _resolve_section(raw, "scenario", source)["kind"]
     for section in raw:
-        other = _owner(section)
-        if other is not None and other != kind:
-            raise ConfigError(f"{source}: section [{section}] belongs to scenario.kind = {other!r}, not to {kind!r} "
+        owners = owner_kinds(section)
+        if owners and kind not in owners:
+            raise ConfigError(f"{source}: section [{section}] belongs to scenario.kind = "
+                              f"{' or '.join(map(repr, owners))}, not to {kind!r} "
                               f"(the sections of {kind!r}: {', '.join(SCENARIO_SECTIONS[kind])})")
     out = {}
     for section in SCHEMA:
-        if _owner(section) in (None, kind):
+        if not owner_kinds(section) or kind in owner_kinds(section):
             out[section] = _resolve_section(raw, section, source)
-    if kind == "impact":
-        _check_impact(out, source)
-    else:
+    if kind in ("impact", "compression"):
+        _check_aggregate(out, source)
+    if kind == "compression":
+        _check_compression(out, source)
+    elif kind == "collision":
         for which in ("target", "projectile"):
             _check_body(out, which, source)
         if out["collision"]["orientation"] == "mirror":
@@ -258,9 +297,9 @@ def _check_body(out: dict, which: str, source: str) -> None:
         raise ConfigError(f"{source}: {which}.file {body['file']!r} does not exist")
 
 
-def _owner(section: str) -> str | None:
-    """The scenario kind a section belongs to; None for the sections of every kind."""
-    return next((kind for kind, sections in SCENARIO_SECTIONS.items() if section in sections), None)
+def owner_kinds(section: str) -> tuple:
+    """The scenario kinds a section belongs to; () for the sections of every kind."""
+    return tuple(kind for kind, sections in SCENARIO_SECTIONS.items() if section in sections)
 
 
 def _resolve_section(raw: dict, section: str, source: str) -> dict:
@@ -283,7 +322,20 @@ def _resolve_section(raw: dict, section: str, source: str) -> dict:
     return resolved
 
 
-def _check_impact(out: dict, source: str) -> None:
+def _check_compression(out: dict, source: str) -> None:
+    """The mode's rate is given, and the target filling lies above the built body's."""
+    comp = out["compression"]
+    rate = COMPRESSION_MODES[comp["mode"]]
+    if comp[rate] is None:
+        raise ConfigError(f"{source}: compression.{rate} is required for compression.mode = {comp['mode']!r} "
+                          f"({SCHEMA['compression'][rate].doc})")
+    start = out["aggregate"]["filling"]
+    if out["aggregate"]["file"] is None and comp["target_filling"] <= start:
+        raise ConfigError(f"{source}: compression.target_filling = {comp['target_filling']!r} is at or below the "
+                          f"filling factor at the start (aggregate.filling = {start!r}): a compression raises it")
+
+
+def _check_aggregate(out: dict, source: str) -> None:
     agg = out["aggregate"]
     if agg["file"] is None:
         for name in ("length", "width", "filling"):
