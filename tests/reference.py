@@ -170,8 +170,7 @@ class ReferenceSystem:
         self.m = 4.0 / 3.0 * np.pi * self.r**3 * rho
         self.inertia = 0.4 * self.m * self.r**2
         self.immobile = np.zeros(n, bool) if immobile is None else np.array(immobile, dtype=bool)
-        self.v[self.immobile] = 0.0
-        self.w[self.immobile] = 0.0
+        self.w[self.immobile] = 0.0  # immobile grains move at their given velocity and do not spin
         self.lx, self.ly = box.lx, box.ly
         self.c = constants
         self.dt = float(dt)
@@ -254,7 +253,7 @@ class ReferenceSystem:
         for power in kicks:
             for ch in CHANNELS:
                 self.dissipated[ch] -= h * power[ch]
-        self.x[mob] += self.dt * self.v[mob]
+        self.x += self.dt * self.v  # immobile grains too, at their constant velocity
         self.F, self.T, self.info = self.evaluate(self.v, self.w)
         self._u = (self.v.copy(), self.w.copy())
         self.v[mob] += h * self.F[mob] / self.m[mob, None]

@@ -96,17 +96,13 @@ def test_free_colliding_clusters_in_an_open_box_conserve_linear_and_angular_mome
     assert np.all(sim.state.images == 0)
 
 
-def test_a_box_periodic_in_z_is_refused_by_the_cpu_backend_by_name():
-    box = adem.Box(PAIR_BOX.lx, PAIR_BOX.ly, PAIR_BOX.lx, periodic=(True, True, True))
-    with pytest.raises(NotImplementedError, match="periodic in z is not supported by the cpu backend"):
-        adem.Simulation(_in(box, colliding_pair(0.5)), dt=DT, threads=1)
-
-
-def test_pair_across_a_periodic_z_boundary_collides_as_inside_the_box_on_cuda():
-    """cuda backend, box periodic in x, y and z: the same collision centred in the box and
-    centred on the z boundary agree after the shift (the cpu run of the inside one is the
-    reference), with the images counting the z crossings."""
-    pytest.importorskip("numba_cuda")
+@pytest.mark.parametrize("backend", ["cpu", "cuda"])
+def test_pair_across_a_periodic_z_boundary_collides_as_inside_the_box(backend):
+    """Box periodic in x, y and z: the same collision centred in the box (open z, cpu: the
+    reference) and centred on the z boundary agree after the shift, with the images
+    counting the z crossings."""
+    if backend == "cuda":
+        pytest.importorskip("numba_cuda")
     speed = 0.8
     box = adem.Box(PAIR_BOX.lx, PAIR_BOX.ly, PAIR_BOX.lx, periodic=(True, True, True))
     inside = colliding_pair(speed, 0.4, spins=_spins(speed), center=(box.lx / 2, box.ly / 2, box.lz / 2))
@@ -115,7 +111,7 @@ def test_pair_across_a_periodic_z_boundary_collides_as_inside_the_box_on_cuda():
     shift = np.array([0.0, 0.0, box.lz / 2])
     moved = inside.copy()
     moved.positions[:] -= shift
-    gpu = adem.Simulation(_in(box, moved), dt=DT, backend="cuda")
+    gpu = adem.Simulation(_in(box, moved), dt=DT, backend=backend)
     gpu.run(250)
     assert np.any(gpu.state.images[:, 2] != 0) or np.any(gpu.state.positions[:, 2] > box.lz / 2)
     np.testing.assert_allclose(gpu.state.unwrapped_positions() + shift, reference.state.unwrapped_positions(),

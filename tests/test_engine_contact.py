@@ -219,12 +219,14 @@ def test_forces_of_a_random_cluster_across_the_periodic_corner_match_reference()
     np.testing.assert_allclose(obs["wall_force"], wall, rtol=0, atol=1e-9 * F_ADH)
 
 
-def test_immobile_grains_do_not_move_and_pairs_of_them_do_not_interact():
-    """Two immobile grains overlapping far beyond max_initial_overlap are no contact."""
+def test_immobile_grains_at_rest_do_not_move_and_pairs_of_them_do_not_interact():
+    """Two immobile grains overlapping far beyond max_initial_overlap are no contact; a
+    spin given to an immobile grain is dropped."""
     box = PAIR_BOX
     c = np.array([box.lx / 2, box.ly / 2, 0.0])
     x = np.array([c, c + [1.5 * R, 0, 0], c + [0, 0, 2 * R - 2 * SILICA.equilibrium_overlap]])
-    state = adem.State(x, R, box, immobile=[True, True, False], velocities=[[1, 2, 3], [0, 0, 0], [0, 0, -0.1]])
+    state = adem.State(x, R, box, immobile=[True, True, False], velocities=[[0, 0, 0], [0, 0, 0], [0, 0, -0.1]],
+                       angular_velocities=[[1e3, 0, 0], [0, 0, 0], [0, 0, 0]])
     sim = adem.Simulation(state, dt=DT, threads=1)
     assert sim.observables()["contacts"] == 1
     x0 = sim.state.positions[:2].copy()

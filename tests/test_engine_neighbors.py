@@ -53,7 +53,7 @@ def test_periodic_pair_saves_its_shift_in_metres_and_resumes_bitwise(tmp_path):
     resumed_from = adem.Simulation(colliding_pair(speed, 0.4, spins=_spins(speed), center=corner), dt=DT, threads=1)
     straight.run(300)
     resumed_from.run(120)
-    pi, pj, sx, sy = resumed_from.engine._pairs
+    pi, pj, sx, sy, _ = resumed_from.engine._pairs
     assert pi.dtype == pj.dtype == np.int32 and sx.dtype == sy.dtype == np.int8
     assert sx[0] != 0 and sy[0] != 0, "the pair must straddle the corner of the box"
     path = tmp_path / "periodic.h5"

@@ -195,6 +195,15 @@ class _Member(base.Engine):
     def stability_loads(self) -> np.ndarray:
         return self._shared.stability_loads(self._body)
 
+    def impulses(self) -> np.ndarray:
+        return self._shared.impulses(self._body)
+
+    def set_strain_rate(self, rates) -> None:
+        self._shared.set_strain_rate(rates)
+
+    def box(self):
+        return self._shared.box(self._body)
+
     def snapshot(self):
         raise RuntimeError(self._ALONE)
 

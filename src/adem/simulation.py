@@ -64,8 +64,21 @@ class Simulation:
         than this fraction of the smaller radius.
     max_overlap : the run stops with SimulationUnstable if an overlap exceeds this fraction
         of the smaller radius.
+    strain_rate : (3,) the box's strain rates d ln L / dt [1/s] along x, y, z (default none):
+        a periodic box that deforms, L(t) = L(0) exp(ε̇ t) per axis (negative: shrinking; only
+        along periodic axes).  Positions map affinely with the box each step, the stored
+        velocities are peculiar (relative to the streaming flow ε̇ ⊙ x) and the contact law
+        sees u_j − u_i + ε̇ ⊙ r_ij (the homogeneous-deformation scheme: the grains' inertia
+        against the flow's change, of order ε̇ u, is left out, as SLLOD does for shear).
+        ``observables()["work_box"]`` is the work the deformation has done; ``state.box``
+        holds the lengths now.  CPU backend only, so far.
     rebuild_every_step : rebuild the neighbour list at every step (for checks).
     check_time_step : refuse a dt that cannot resolve a bond's oscillation (Δt ω > 0.5).
+
+    Immobile grains move at the velocity they have (prescribed motion: a wall at rest, a
+    piston), never moved by forces; ``group_force`` and ``group_work`` give the force on a
+    group of them and the work it has done, ``observables()["work_prescribed"]`` all of it.
+    The energy balance of a run: Δ total_energy = Δ (work_box + work_prescribed).
 
     The stepping itself is the engine's (``self.engine``, adem.engine.base.Engine): this
     class owns the state, the observers, save/load, the checks and the instability guard.
@@ -75,7 +88,8 @@ class Simulation:
                  wall: State | None = None, backend: str = "cpu", skin: float | None = None,
                  threads: int | None = None, lever_arm: str = "radius", friction: str = "limited",
                  max_initial_overlap: float = 0.01, max_overlap: float = 0.5,
-                 rebuild_every_step: bool = False, check_time_step: bool = True, _checkpoint: dict | None = None):
+                 rebuild_every_step: bool = False, check_time_step: bool = True, strain_rate=None,
+                 _checkpoint: dict | None = None):
         if not isinstance(state, State):
             raise TypeError(f"state must be an adem.State, got {type(state).__name__}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
@@ -125,8 +139,10 @@ class Simulation:
             self.torques = np.ascontiguousarray(_checkpoint["torques"])
             self.external_force = np.ascontiguousarray(_checkpoint["external_force"])
             self.step = int(_checkpoint["step"])
+        self._strain_rate = self._checked_strain_rate(strain_rate)
         options = dict(dt=self.dt, skin=self.skin, max_overlap=self.max_overlap,
-                       rebuild_every_step=self.rebuild_every_step, checkpoint=_checkpoint)
+                       rebuild_every_step=self.rebuild_every_step, checkpoint=_checkpoint,
+                       strain_rate=self._strain_rate if np.any(self._strain_rate != 0.0) else None)
         if backend == "cpu":
             options["threads"] = threads
         elif threads is not None:
@@ -152,6 +168,28 @@ class Simulation:
     def rebuilds(self) -> int:
         """Neighbour-list builds so far."""
         return self.engine.rebuilds
+
+    @property
+    def strain_rate(self) -> np.ndarray:
+        """(3,) the box's strain rates d ln L / dt [1/s] (a copy)."""
+        return self._strain_rate.copy()
+
+    def set_strain_rate(self, rates) -> None:
+        """Deform the box at ``rates`` (3,) [1/s] from the next step on (zeros: stop)."""
+        self._strain_rate = self._checked_strain_rate(rates)
+        self.engine.set_strain_rate(self._strain_rate)
+
+    def _checked_strain_rate(self, rates) -> np.ndarray:
+        if rates is None:
+            return np.zeros(3)
+        rates = np.asarray(rates, dtype=np.float64)
+        if rates.shape != (3,) or not np.all(np.isfinite(rates)):
+            raise ValueError(f"strain_rate must be finite (ε̇x, ε̇y, ε̇z) in 1/s, got {rates!r}")
+        for axis, (rate, periodic) in enumerate(zip(rates, self.state.box.periodic)):
+            if rate != 0.0 and not periodic:
+                raise ValueError(f"strain_rate: the box is open along {'xyz'[axis]}, which cannot deform "
+                                 f"(got {rate!r} 1/s there)")
+        return rates
 
     def launch(self, velocity) -> None:
         """Give every mobile grain the velocity (3,) [m/s] and no rotation."""
@@ -241,7 +279,20 @@ class Simulation:
     def observables(self) -> dict:
         """Energies [J], contact statistics and the wall force [N] at the present step."""
         return {"step": self.step, "time": self.time,
-                **base.observables(self.engine.accumulators(), self.engine.kinetic_energies())}
+                **base.observables(self.engine.accumulators(), self.engine.kinetic_energies()),
+                "work_prescribed": self.group_work(self.state.immobile)}
+
+    def group_force(self, select) -> np.ndarray:
+        """(3,) [N] the force on the selected grains (a boolean mask or indices) at the last
+        force evaluation: the contact forces of the other grains plus the external forces
+        (on a piston of immobile grains: the force the body exerts on it)."""
+        return self.forces[select].sum(axis=0)
+
+    def group_work(self, select) -> float:
+        """The work [J] the selected prescribed (immobile) grains have done on the rest since
+        step 0: Σ v_i · ∫ F_i dt, v_i their constant velocity (mobile grains count 0)."""
+        impulses = self.engine.impulses()[select]
+        return float(np.sum(self.state.velocities[select] * impulses))
 
     def contact_forces(self) -> tuple:
         """(i, j, r_ij [m], F_ij [N]) of every contact of the last force evaluation: grain
@@ -286,6 +337,7 @@ class Simulation:
             h.attrs["material"] = repr(self.material.to_dict())
             for name in ("dt", "skin", "backend", "lever_arm", "friction", "max_overlap", "step"):
                 h.attrs[name] = getattr(self, name)
+            h.attrs["strain_rate"] = self._strain_rate
             for name, value in engine_attrs.items():
                 h.attrs[name] = value
             if self.threads is not None:
@@ -327,7 +379,8 @@ class Simulation:
                    lever_arm=str(attrs["lever_arm"]), friction=str(attrs["friction"]),
                    max_overlap=float(attrs["max_overlap"]),
                    rebuild_every_step=bool(attrs["rebuild_every_step"]),
-                   check_time_step=bool(attrs.get("check_time_step", True)), _checkpoint=ck)
+                   check_time_step=bool(attrs.get("check_time_step", True)),
+                   strain_rate=np.asarray(attrs.get("strain_rate", np.zeros(3)), dtype=np.float64), _checkpoint=ck)
 
 
 def unstable_message(status: int, failed_at: int, restored_to: int, dt: float, max_overlap: float) -> str:

@@ -69,7 +69,9 @@ class State:
     """Grains in a periodic box.
 
     positions, velocities, angular_velocities : (N, 3) float64 [m, m/s, rad/s]
-    radii : (N,) [m];  densities : (N,) [kg/m³];  immobile : (N,) bool (wall grains)
+    radii : (N,) [m];  densities : (N,) [kg/m³];  immobile : (N,) bool: grains whose motion
+    is prescribed (a wall, a piston): they move at their given velocity, constant, are never
+    moved by forces and do not spin (their angular velocity is set to zero)
     images : (N, 3) int64 periodic image counters (0 along open axes), so that the unwrapped
     position is positions + images · (lx, ly, lz) (an (N, 2) array, x and y, is taken too);
     ids : (N,) int64 (e.g. LAMMPS atom ids).
@@ -100,7 +102,6 @@ class State:
             images = np.column_stack([images, np.zeros(len(images), np.int64)])
         self.images = _array("images", np.zeros((n, 3), np.int64) if images is None else images, (n, 3), np.int64)
         self.ids = _array("ids", np.arange(1, n + 1) if ids is None else ids, (n,), np.int64)
-        self.velocities[self.immobile] = 0.0
         self.angular_velocities[self.immobile] = 0.0
 
     def __len__(self) -> int:

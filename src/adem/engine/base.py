@@ -27,13 +27,25 @@ DISS_NORMAL, DISS_SLIDING, DISS_ROLLING, DISS_TWISTING = 0, 1, 2, 3  # energies 
 ELASTIC, ADHESIVE = 4, 5                                            # at the last force evaluation [J]
 WALL_FX, WALL_FY, WALL_FZ = 6, 7, 8                                 # force of mobile grains on the wall [N]
 CONTACTS, MAX_OVERLAP, OVERLAP_EXCESS = 9, 10, 11                   # count, δ_max [m], max δ − limit·min(R_i, R_j)
-N_ACC = 12
+WORK_BOX = 12                                                       # work of the deforming box so far [J]
+N_ACC = 13
 
 # the engine's part of a checkpoint (HDF5 group "sim"): per grain in the engine's order
 # ``order`` (internal grain k is grain order[k] of the State), the half pair list in those
-# indices with its shifts in metres, the pair memory as a (pairs, contact.N_MEMORY) table
+# indices with its shifts in metres, the pair memory as a (pairs, contact.N_MEMORY) table,
+# the impulses of the prescribed grains (N, 3) and the box's scale factors since the list
+# was built (3,).  Files written before the last three were added lack them (zero shift_z
+# and impulses, factors 1).
 CHECKPOINT_ARRAYS = ("acc", "x_ref", "order", "pair_memory", "stability_load", "pair_i", "pair_j", "shift_x",
-                     "shift_y")
+                     "shift_y", "shift_z", "impulse", "box_scale")
+
+
+def saved_accumulators(arrays: dict) -> np.ndarray:
+    """A checkpoint's accumulator vector in today's layout (older files: fewer slots)."""
+    acc = np.zeros(N_ACC)
+    saved = np.asarray(arrays["acc"], dtype=np.float64)
+    acc[:len(saved)] = saved
+    return acc
 
 
 class BackendUnavailable(RuntimeError):
@@ -86,6 +98,21 @@ class Engine(abc.ABC):
         """Forces and torques at the present state without moving anything (not a time
         step: nothing is dissipated).  Returns the number of grains with a non-finite
         force or torque."""
+
+    @abc.abstractmethod
+    def impulses(self) -> np.ndarray:
+        """(N, 3) [N s] the impulse ∫ F dt of the forces on every immobile (prescribed) grain
+        since step 0, in the user's order (0 for mobile grains): a prescribed grain moving at
+        constant v has done the work v · impulse on the rest."""
+
+    @abc.abstractmethod
+    def set_strain_rate(self, rates: np.ndarray) -> None:
+        """Deform the box from now on at the strain rates (3,) d ln L / dt [1/s] (0 along
+        open axes)."""
+
+    @abc.abstractmethod
+    def box(self):
+        """The box now (adem.Box; its periodic lengths change while it deforms)."""
 
     @abc.abstractmethod
     def pair_overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -155,5 +182,5 @@ def observables(acc: np.ndarray, kinetic: tuple[float, float]) -> dict:
         "dissipated": total_dissipated,
         "total_energy": float(et + er + acc[ELASTIC] + acc[ADHESIVE] + total_dissipated),
         "contacts": int(acc[CONTACTS]), "max_overlap": float(acc[MAX_OVERLAP]),
-        "wall_force": acc[WALL_FX:WALL_FZ + 1].copy(),
+        "wall_force": acc[WALL_FX:WALL_FZ + 1].copy(), "work_box": float(acc[WORK_BOX]),
     }

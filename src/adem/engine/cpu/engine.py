@@ -2,6 +2,7 @@
 their pair list, work chunks, halos and pair memory (everything Simulation must not see)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -11,7 +12,7 @@ import numpy as np
 
 from ...model import contact
 from ...state import State
-from ..base import N_ACC, NEEDS_REBUILD, OK, Engine
+from ..base import N_ACC, NEEDS_REBUILD, OK, Engine, saved_accumulators
 from ..geometry import check_box, shifts_in_lengths
 from . import kernels, neighbors, reorder
 
@@ -101,21 +102,22 @@ class CpuEngine(Engine):
 
     def __init__(self, state: State, forces, torques, external_force, params, *, dt: float, skin: float,
                  max_overlap: float, threads: int | None = None, rebuild_every_step: bool = False,
-                 checkpoint: dict | None = None):
+                 checkpoint: dict | None = None, strain_rate=None):
         n = len(state)
         self.threads = int(threads) if threads is not None else default_threads(n)
         if not 1 <= self.threads <= numba.config.NUMBA_NUM_THREADS:
             raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {threads!r}")
-        if state.box.periodic[2]:
-            raise NotImplementedError("a box periodic in z is not supported by the cpu backend yet (its pair pass "
-                                      "has no z shift); the cuda backend supports it")
         check_box(state.box, float(state.radii.max()), skin)
-        self.box = state.box
-        self._lengths = state.box.lengths
+        self._box = state.box
         self._periodic = np.array(state.box.periodic, dtype=np.uint8)
+        # the box as the kernels see it (kernels.new_frame); self._lengths is its lengths' view
+        self._frame = kernels.new_frame(state.box.lengths, np.zeros(3), dt, 0.0)
+        self._lengths = self._frame[kernels.LENGTHS:kernels.LENGTHS + 3]
+        self._rmax = float(state.radii.max())
         self.params = params
         self.dt = dt
         self.skin = skin
+        self.set_strain_rate(np.zeros(3) if strain_rate is None else strain_rate)
         self.max_overlap = max_overlap
         self.rebuild_every_step = rebuild_every_step
         # the work chunks: fixed by the first pair list (kernels.chunk_count), or the
@@ -142,10 +144,12 @@ class CpuEngine(Engine):
         if close:
             kernels.close_pairs(g.x, g.v, g.w, g.radii, *self._pair_list(), self.params,
                                 self._memory[self._cur[0]], self._acc, self.dt)
+            check_box(self.box(), self._rmax, self.skin)  # a shrinking box may have become too small
+        self._frame[kernels.SCALES:kernels.SCALES + 3] = 1.0
         lengths, periodic = self._lengths, self._periodic
         neighbors.wrap_positions(g.x, g.images, lengths, periodic)
         g.permute(neighbors.spatial_order(g.x, g.radii, lengths, periodic, self.skin))
-        self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, lengths, periodic, self.skin)[:4]
+        self._pairs = neighbors.build_pairs(g.x, g.radii, g.immobile, lengths, periodic, self.skin)
         self._x_ref = g.x.copy()
         self._chunk_pairs()
         self._memory = kernels.memory_rows(len(self._pairs[0]))
@@ -156,12 +160,34 @@ class CpuEngine(Engine):
 
     def _pair_list(self) -> tuple:
         """The pair list as the kernels take it: i, j (int32), the periodic shifts of j in
-        units of the box (int8), the periodic lengths lx, ly [m] (0 along an open axis)."""
-        return (*self._pairs, self._lengths[0], self._lengths[1])
+        units of the box (int8, x, y, z), the box frame (kernels.new_frame)."""
+        return (*self._pairs, self._frame)
 
-    def _pair_shifts(self) -> tuple:
-        """The periodic shifts (x, y) of every listed pair's j [m]."""
-        return self._pairs[2] * self._lengths[0], self._pairs[3] * self._lengths[1]
+    def _pair_shifts(self) -> np.ndarray:
+        """(pairs, 3) the periodic shifts of every listed pair's j [m]."""
+        return np.stack(self._pairs[2:5], axis=1) * self._lengths
+
+    # ------------------------------------------------------------------ the box
+    def box(self):
+        lengths = {name: float(length) for name, length, p in zip(("lx", "ly", "lz"), self._lengths, self._periodic)
+                   if p}
+        return dataclasses.replace(self._box, **lengths)
+
+    def set_strain_rate(self, rates) -> None:
+        rates = np.asarray(rates, dtype=np.float64)
+        self._frame[kernels.RATES:kernels.RATES + 3] = rates
+        self._frame[kernels.FACTORS:kernels.FACTORS + 3] = np.exp(rates * self.dt)
+        # While it deforms, a grain may move skin/4 from its mapped place (half_skin below)
+        # and the box shrink until (1 − S)(2 R_max + skin) = skin/2 before the list is rebuilt:
+        # a pair's distance then has changed by at most the skin.
+        deforming = bool(np.any(rates != 0.0))
+        self._frame[kernels.REBUILD_SCALE] = 1.0 - 0.5 * self.skin / (2.0 * self._rmax + self.skin) if deforming else 0.0
+        self._half_skin = 0.25 * self.skin if deforming else 0.5 * self.skin
+
+    def impulses(self) -> np.ndarray:
+        out = np.empty_like(self._g.impulse)
+        out[self._g.order] = self._g.impulse
+        return out
 
     def _start_loads(self) -> None:
         """Each grain's friction norm and the stability loads of its present contacts (the
@@ -198,10 +224,7 @@ class CpuEngine(Engine):
         """δ = R_i + R_j − |x_j − x_i| (minimum image) of every listed pair [m] (NumPy)."""
         g = self._g
         pi, pj = self._pairs[:2]
-        d = g.x[pj] - g.x[pi]
-        sx, sy = self._pair_shifts()
-        d[:, 0] += sx
-        d[:, 1] += sy
+        d = g.x[pj] - g.x[pi] + self._pair_shifts()
         return g.radii[pi] + g.radii[pj] - np.linalg.norm(d, axis=1)
 
     def pair_overlaps(self) -> tuple:
@@ -227,9 +250,10 @@ class CpuEngine(Engine):
         g = self._g
         return kernels.advance(
             nsteps, resume, self.rebuild_every_step, self.dt, g.x, g.v, g.w, g.f, g.t, g.f_ext, g.has_ext,
-            g.inv_m, g.inv_i, g.radii, g.immobile, self._x_ref, 0.5 * self.skin, *self._pair_list(), self._bounds,
+            g.inv_m, g.inv_i, g.radii, g.immobile, self._x_ref, self._half_skin, *self._pair_list(), self._bounds,
             self._reached, self.params, self._memory, self._cur, g.norm, g.load, g.load_next, self._owner_end,
-            self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap)
+            self._halo_f, self._halo_t, self._scratch, self._chunk_acc, self._counts, self._acc, self.max_overlap,
+            g.impulse)
 
     def advance(self, nsteps: int) -> tuple[int, int]:
         # in batches while the thread count may change: a batch's end costs one more
@@ -256,31 +280,36 @@ class CpuEngine(Engine):
     # ------------------------------------------------------------------ state and observables
     def kinetic_energies(self) -> tuple[float, float]:
         g = self._g
-        return kernels.kinetic_energies(g.v, g.w, g.masses, g.inertia)
+        return kernels.kinetic_energies(g.v, g.w, g.mobile_masses, g.mobile_inertia)
 
     def accumulators(self) -> np.ndarray:
         return self._acc.copy()
 
     def pull(self, state: State, forces, torques) -> None:
         self._g.pull(state, forces, torques)
+        state.box = self.box()
 
     def take_up(self, state: State, forces, torques, external_force) -> bool:
         if not self._g.differs(state, external_force):
             return False
+        impulses = self.impulses()
         self._g = _Grains(state, forces, torques, external_force, self._g.order)
+        self._g.impulse = impulses[self._g.order]
         self._rebuild(close=False)
         self._start_loads()
         return True
 
     # ------------------------------------------------------------------ snapshots and checkpoints
     def snapshot(self) -> dict:
-        return dict(grains=self._g.copy(), acc=self._acc.copy(), pairs=self._pairs, x_ref=self._x_ref,
+        return dict(grains=self._g.copy(), acc=self._acc.copy(), frame=self._frame.copy(), pairs=self._pairs,
+                    x_ref=self._x_ref,
                     chunks=(self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reached),
                     memory=self._memory[self._cur[0]].copy(), cur=self._cur.copy(), rebuilds=self.rebuilds)
 
     def restore(self, snap: dict) -> None:
         self._g = snap["grains"]
         self._acc[:] = snap["acc"]
+        self._frame[:] = snap["frame"]
         self._pairs, self._x_ref = snap["pairs"], snap["x_ref"]
         self._bounds, self._owner_end, self._halo_f, self._halo_t, self._reached = snap["chunks"]
         self._cur[:] = snap["cur"]
@@ -293,18 +322,24 @@ class CpuEngine(Engine):
     def checkpoint(self) -> tuple[dict, dict]:
         arrays = {"acc": self._acc, "x_ref": self._x_ref, "order": self._g.order,
                   "pair_memory": kernels.memory_table(self._memory[self._cur[0]], len(self._pairs[0])),
-                  "stability_load": self._g.load, "pair_i": self._pairs[0], "pair_j": self._pairs[1]}
+                  "stability_load": self._g.load, "pair_i": self._pairs[0], "pair_j": self._pairs[1],
+                  "impulse": self._g.impulse, "box_scale": self._frame[kernels.SCALES:kernels.SCALES + 3].copy()}
         # the shifts saved in m, as files before int8 shifts had them
-        arrays["shift_x"], arrays["shift_y"] = self._pair_shifts()
+        arrays["shift_x"], arrays["shift_y"], arrays["shift_z"] = self._pair_shifts().T
         return arrays, {"n_chunks": self.n_chunks, "rebuilds": self.rebuilds}
 
     def _restore(self, state: State, forces, torques, external_force, ck: dict) -> None:
         self._g = _Grains(state, forces, torques, external_force, ck["order"])
-        self._acc = np.ascontiguousarray(ck["acc"])
+        self._acc = saved_accumulators(ck)
         self._x_ref = np.ascontiguousarray(ck["x_ref"])
+        if "impulse" in ck:
+            self._g.impulse = np.ascontiguousarray(ck["impulse"], dtype=np.float64)
+        if "box_scale" in ck:
+            self._frame[kernels.SCALES:kernels.SCALES + 3] = ck["box_scale"]
+        zero = np.zeros(len(ck["pair_i"]))
         self._pairs = (ck["pair_i"].astype(np.int32), ck["pair_j"].astype(np.int32),
-                       *(shifts_in_lengths(ck[name], length) for name, length in (("shift_x", self._lengths[0]),
-                                                                                    ("shift_y", self._lengths[1]))))
+                       *(shifts_in_lengths(ck.get(name, zero), length)
+                         for name, length in zip(("shift_x", "shift_y", "shift_z"), self._lengths)))
         self._chunk_pairs()
         self._start_loads()
         if "stability_load" in ck:  # files written before the limited friction recompute them
@@ -319,8 +354,8 @@ class _Grains:
     """Per-grain arrays in the engine's order (grains sorted in space at every neighbour
     rebuild); internal grain k is grain ``order[k]`` of the user's State."""
 
-    _ARRAYS = ("x", "v", "w", "images", "radii", "densities", "immobile", "f", "t", "f_ext",
-               "masses", "inertia", "inv_m", "inv_i", "order", "norm", "load", "load_next")
+    _ARRAYS = ("x", "v", "w", "images", "radii", "densities", "immobile", "f", "t", "f_ext", "masses", "inertia",
+               "mobile_masses", "mobile_inertia", "inv_m", "inv_i", "order", "norm", "load", "load_next", "impulse")
 
     def __init__(self, state: State, forces, torques, f_ext, order):
         o = np.ascontiguousarray(order, dtype=np.int64)
@@ -328,11 +363,14 @@ class _Grains:
         self.x, self.v, self.w = state.positions[o], state.velocities[o], state.angular_velocities[o]
         self.images, self.radii, self.densities = state.images[o], state.radii[o], state.densities[o]
         self.immobile = state.immobile[o]
-        self.v[self.immobile] = 0.0
-        self.w[self.immobile] = 0.0
+        self.w[self.immobile] = 0.0  # immobile grains keep their (prescribed) velocity, and do not spin
         self.f, self.t, self.f_ext = forces[o], torques[o], np.ascontiguousarray(f_ext, dtype=np.float64)[o]
         self.has_ext = bool(np.any(self.f_ext != 0.0))  # else the kernels need not read f_ext
         self.masses, self.inertia = state.masses[o], state.moments_of_inertia[o]
+        # the kinetic energies count the mobile grains only (a prescribed grain's is given)
+        self.mobile_masses = np.where(self.immobile, 0.0, self.masses)
+        self.mobile_inertia = np.where(self.immobile, 0.0, self.inertia)
+        self.impulse = np.zeros((len(o), 3))  # of the prescribed grains [N s] (kernels._kick_drift_grain)
         self.inv_m = np.where(self.immobile, 0.0, 1.0 / self.masses)
         self.inv_i = np.where(self.immobile, 0.0, 1.0 / self.inertia)
         # friction norms and stability loads (CpuEngine._start_loads), the next loads' sums
@@ -344,7 +382,7 @@ class _Grains:
 
     # What the kernels and a neighbour rebuild change in place; the other arrays are only
     # ever replaced (permute, CpuEngine._start_loads), never written into.
-    _CHANGED_IN_PLACE = ("x", "v", "w", "images", "f", "t", "load", "load_next")
+    _CHANGED_IN_PLACE = ("x", "v", "w", "images", "f", "t", "load", "load_next", "impulse")
 
     def copy(self) -> "_Grains":
         """A copy that owns the arrays the engine changes in place and shares the others."""

@@ -47,7 +47,7 @@ from numba import njit, prange
 
 from ...model import contact
 from ..base import (DISS_NORMAL, DISS_ROLLING, DISS_SLIDING, DISS_TWISTING, MAX_OVERLAP, NEEDS_REBUILD, OK,
-                    OVERLAP_EXCESS, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP)
+                    OVERLAP_EXCESS, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP, WORK_BOX)
 from .prefetch import prefetch
 
 
@@ -88,28 +88,69 @@ for _name in ("reduced_radius", "pull_off_force", "normal_force", "elastic_energ
 _pair = njit(cache=True, inline="always", error_model="numpy")(contact.pair_interaction)
 _closing = njit(cache=True, inline="always")(contact.closing_power)
 
-_N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, spare
+_N_CHUNK_ACC = 13  # per chunk: 4 powers, elastic, adhesive, 3 wall force, contacts, δ_max, excess, box power
 
 
 # The per-grain work uses the N×3 arrays as flat views (element 3i + k), which compiles
 # to much tighter code than 2-D indexing.
 
+# The box (``frame``, float64, FRAME entries): the periodic lengths L [m] (0 along an open
+# axis), the strain rates e = d ln L / dt [1/s], the factors exp(e dt) of one step, the
+# factors S = L / L_build since the pair list was built, and the least S before the list
+# may miss a pair (rebuild_scale).  A deforming box maps positions affinely: each step's
+# drift is x ← x exp(e dt) + v dt (v the peculiar velocity, relative to the flow e ⊙ x), and
+# the contact law sees the relative velocity u_j − u_i + e ⊙ r_ij.  With e = 0 every
+# factor is 1.0 exactly and the arithmetic is that of a fixed box.
+LENGTHS, RATES, FACTORS, SCALES, REBUILD_SCALE = 0, 3, 6, 9, 12
+FRAME = 13
+
+
+def new_frame(lengths, rates, dt: float, rebuild_scale: float) -> np.ndarray:
+    """A box ``frame`` (above): lengths [m], strain rates [1/s], S = 1."""
+    frame = np.zeros(FRAME)
+    frame[LENGTHS:LENGTHS + 3] = lengths
+    frame[RATES:RATES + 3] = rates
+    frame[FACTORS:FACTORS + 3] = np.exp(np.asarray(rates, dtype=np.float64) * dt)
+    frame[SCALES:SCALES + 3] = 1.0
+    frame[REBUILD_SCALE] = rebuild_scale
+    return frame
+
+
+@njit(cache=True)
+def _deform(frame):
+    """One step of the box: L and S times exp(e dt).  Returns True once the smallest S is
+    below frame[REBUILD_SCALE]: the affine shrinking may have brought an unlisted pair into
+    contact, and the list must be rebuilt."""
+    low = np.inf
+    for k in range(3):
+        frame[LENGTHS + k] *= frame[FACTORS + k]
+        frame[SCALES + k] *= frame[FACTORS + k]
+        low = min(low, frame[SCALES + k])
+    return low < frame[REBUILD_SCALE]
+
+
 @njit(cache=True, inline="always")
-def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2):
+def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, frame, impulse):
     """First half kick and drift of grain i (np.uint64), then f, t reset for the next force
     accumulation (to f_ext, or to zero without ``has_ext``, which spares reading f_ext);
-    returns 1 if it has moved more than √limit2 since the list was built, else 0."""
+    returns 1 if it has moved more than √limit2 since the list was built (relative to its
+    place there mapped with the box, x_ref · S), else 0.  An immobile grain (inv_m = 0)
+    keeps its velocity, and adds the force of the last evaluation times dt to its
+    ``impulse`` (the work of a prescribed grain is v · impulse)."""
     hdt = 0.5 * dt
     im = inv_m[i] * hdt
     ii = inv_i[i] * hdt
     d2 = 0.0
     three = np.uint64(3)
+    fixed = inv_m[i] == 0.0
     for k in range(three):
         a = three * i + k
+        if fixed:
+            impulse[a] += f[a] * dt
         v[a] += f[a] * im
         w[a] += t[a] * ii
-        x[a] += v[a] * dt
-        d = x[a] - x_ref[a]
+        x[a] = x[a] * frame[FACTORS + k] + v[a] * dt
+        d = x[a] - x_ref[a] * frame[SCALES + k]
         d2 += d * d
         f[a] = f_ext[a] if has_ext else 0.0
         t[a] = 0.0
@@ -117,17 +158,17 @@ def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref,
 
 
 @njit(cache=True, parallel=True)
-def kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, counts):
+def kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, frame, impulse, counts):
     """First half kick and drift of every grain (immobile ones have inv_m = 0); returns
     how many grains have moved more than √limit2 [m] since the neighbour list was built."""
     n = x.shape[0]
     nch = counts.shape[0]
     xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
-    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
+    ef, rf, jf = f_ext.reshape(-1), x_ref.reshape(-1), impulse.reshape(-1)
     for c in prange(nch):
         moved = 0
         for i in range(np.uint64(c * n // nch), np.uint64((c + 1) * n // nch)):
-            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, limit2)
+            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, limit2, frame, jf)
         counts[c, 1] = moved
     return counts[:, 1].sum()
 
@@ -178,7 +219,8 @@ def set_memory_table(rows: np.ndarray, table: np.ndarray) -> None:
 
 
 @njit(cache=True, inline="always")
-def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, norm, load, load_next, limit2):
+def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, norm, load, load_next, limit2,
+                   frame, impulse):
     """_finish_grain then _kick_drift_grain for grains g0 … g1 − 1 (flat N×3 arrays):
     the end of one step and the start of the next.  Returns (non-finite, moved) counts."""
     bad = 0
@@ -200,18 +242,20 @@ def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_re
             prefetch(load, ahead)
             prefetch(load_next, ahead)
         bad += _finish_grain(i, 0.5 * dt, v, w, f, t, inv_m, inv_i, norm, load, load_next)
-        moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2)
+        moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, frame, impulse)
     return bad, moved
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur, norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
-                finish, dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, reached, counts):
+def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory, cur, norm, load, load_next,
+                f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
+                finish, dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, impulse, reached, counts):
     """Contact forces and torques of every listed pair added into f, t (which hold the
     external forces and zero torques on entry) and the chunk halos; the per-chunk
     energies, powers, wall force and overlap statistics into ``chunk_acc`` (slot 11: the
-    largest δ − overlap_limit · min(R_i, R_j), positive when exceeded).  Each contact also
+    largest δ − overlap_limit · min(R_i, R_j), positive when exceeded; slot 12: the power
+    the deforming box puts in, −Σ F_j · (e ⊙ r_ij), see ``frame``).  A pair's j lies at
+    x_j + (sx L_x, sy L_y, sz L_z) (the periodic shifts in box lengths, ``frame``).  Each contact also
     adds norm_i + norm_j to both grains' ``load_next`` (halo slot 3), from which the end of
     the step (_finish_grain) makes the stability loads of the next evaluation.
 
@@ -238,17 +282,21 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
     # flat views (element 3i + k) of the N×3 arrays: no other view of them enters the loops,
     # which Numba compiles as if no two arrays alias
     xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
-    ef, rf = f_ext.reshape(-1), x_ref.reshape(-1)
+    ef, rf, jf = f_ext.reshape(-1), x_ref.reshape(-1), impulse.reshape(-1)
     if finish:
         for c in prange(nch):
             g0 = 0 if c == 0 else owner_end[c - 1]
             _take_halos(c, g0, owner_end[c], ff, tf, load_next, owner_end, halo_f, halo_t)
             first_bad, first_moved = _finish_grains(g0, min(reached[c], owner_end[c]), dt, xf, vf, wf, ff, tf, ef,
-                                                    has_ext, inv_m, inv_i, rf, norm, load, load_next, limit2)
+                                                    has_ext, inv_m, inv_i, rf, norm, load, load_next, limit2, frame,
+                                                    jf)
             counts[c, 0] = first_bad
             counts[c, 1] = first_moved
     # the law's parameters as a tuple of floats (an array handed to it would count as an alias)
     q = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
+    lx, ly, lz = frame[LENGTHS], frame[LENGTHS + 1], frame[LENGTHS + 2]
+    ex, ey, ez = frame[RATES], frame[RATES + 1], frame[RATES + 2]
+    deforming = ex != 0.0 or ey != 0.0 or ez != 0.0
     wall = immobile.view(np.uint8)  # (an element of a bool array would count as an alias too)
     old = memory[cur]  # pair k's row r is old[k // BLOCK, r, k % BLOCK] (memory_rows)
     new = memory[1 - cur]
@@ -282,6 +330,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         n_contact = 0
         ov_max = 0.0
         excess_max = -np.inf
+        p_box = 0.0
         for blk in range(bounds[c] // BLOCK, (bounds[c + 1] + BLOCK - 1) // BLOCK):  # the memory's blocks
             k0 = max(blk * BLOCK, bounds[c])
             k1 = min((blk + 1) * BLOCK, bounds[c + 1])
@@ -293,7 +342,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 need = min(need, end)
                 if need > done:
                     nb, nm = _finish_grains(done, need, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, norm,
-                                            load, load_next, limit2)
+                                            load, load_next, limit2, frame, jf)
                     bad += nb
                     moved += nm
                     done = need
@@ -308,8 +357,11 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                 a = u3 * i
                 b = u3 * j
                 m = um + n
-                r = _pair(xf[b] + sx[k] * lx - xf[a], xf[b + u1] + sy[k] * ly - xf[a + u1], xf[b + u2] - xf[a + u2],
-                          radius[i], radius[j], vf[a], vf[a + u1], vf[a + u2], vf[b], vf[b + u1], vf[b + u2],
+                dx = xf[b] + sx[k] * lx - xf[a]
+                dy = xf[b + u1] + sy[k] * ly - xf[a + u1]
+                dz = xf[b + u2] + sz[k] * lz - xf[a + u2]
+                r = _pair(dx, dy, dz, radius[i], radius[j], vf[a], vf[a + u1], vf[a + u2],
+                          vf[b] + ex * dx, vf[b + u1] + ey * dy, vf[b + u2] + ez * dz,
                           wf[a], wf[a + u1], wf[a + u2], wf[b], wf[b + u1], wf[b + u2], q,
                           (old[ublk, u0, m], old[ublk, u1, m], old[ublk, u2, m], old[ublk, u3, m], old[ublk, u4, m],
                            old[ublk, u5, m], old[ublk, u6, m], old[ublk, u7, m], old[ublk, u8, m]), load[i], load[j])
@@ -391,6 +443,10 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
                     wfx -= fx
                     wfy -= fy
                     wfz -= fz
+                if deforming:  # fx, fy, fz is the force on i: −F_j
+                    c3 = u3 * j
+                    p_box += (fx * ex * (xf[c3] + sx[k] * lx - xf[a]) + fy * ey * (xf[c3 + u1] + sy[k] * ly - xf[a + u1])
+                              + fz * ez * (xf[c3 + u2] + sz[k] * lz - xf[a + u2]))
                 e_el += s9[o]
                 e_ad += s10[o]
                 n_contact += 1
@@ -408,9 +464,10 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, me
         chunk_acc[c, 9] = n_contact
         chunk_acc[c, 10] = ov_max
         chunk_acc[c, 11] = excess_max
+        chunk_acc[c, 12] = p_box
         if finish:
             nb, nm = _finish_grains(done, end, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, norm, load,
-                                    load_next, limit2)
+                                    load_next, limit2, frame, jf)
             counts[c, 0] += bad + nb
             counts[c, 1] += moved + nm
     if finish:
@@ -502,20 +559,25 @@ def _collect(chunk_acc, acc, dt):
         acc[k] = s
     acc[MAX_OVERLAP] = chunk_acc[:, 10].max()
     acc[OVERLAP_EXCESS] = chunk_acc[:, 11].max()
+    s = 0.0
+    for c in range(chunk_acc.shape[0]):
+        s += chunk_acc[c, 12]
+    acc[WORK_BOX] += s * dt
 
 
 @njit(cache=True)
-def evaluate_forces(x, v, w, f, t, f_ext, has_ext, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur,
-                    norm, load, load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
+def evaluate_forces(x, v, w, f, t, f_ext, has_ext, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory,
+                    cur, norm, load, load_next, owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc,
+                    overlap_limit):
     """Forces and torques at the present state without moving anything; returns the
     number of grains with a non-finite force.  ``cur`` (1,) is the memory set of the last
     evaluation (pair_forces), flipped here."""
     f[:] = f_ext
     t[:] = 0.0
     zero = np.zeros(v.shape[0])
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, 0.0, f_ext, has_ext, zero, zero,
-                x, 0.0, owner_end, counts)
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory, cur[0], norm, load, load_next,
+                f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, 0.0, f_ext, has_ext, zero,
+                zero, x, 0.0, f, owner_end, counts)
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
     return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t, counts)
@@ -523,8 +585,8 @@ def evaluate_forces(x, v, w, f, t, f_ext, has_ext, radius, immobile, pi, pj, sx,
 
 @njit(cache=True)
 def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, radius, immobile,
-            x_ref, half_skin, pi, pj, sx, sy, lx, ly, bounds, reached, p, memory, cur, norm, load, load_next, owner_end,
-            halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit):
+            x_ref, half_skin, pi, pj, sx, sy, sz, frame, bounds, reached, p, memory, cur, norm, load, load_next,
+            owner_end, halo_f, halo_t, scratch, chunk_acc, counts, acc, overlap_limit, impulse):
     """Up to ``nsteps`` velocity-Verlet steps.
 
     On entry f, t hold the forces of the last evaluation, or (resume=True) the step has
@@ -537,17 +599,20 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, has_ext, in
     ``reached``: per chunk, the end of the grains the chunks before it read (pair_chunks).
 
     After the first, each step's force evaluation also ends the step before it
-    (pair_forces with ``finish``).
+    (pair_forces with ``finish``).  Each step's drift first deforms the box ``frame``
+    (_deform), which asks for a rebuild as a grain's moving too far does.
     """
     limit2 = half_skin * half_skin
     if nsteps == 0:
         return 0, OK
     if not resume:
-        if kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, counts) > 0 or force_rebuild:
+        far = _deform(frame)
+        if kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, frame, impulse,
+                      counts) > 0 or far or force_rebuild:
             return 0, NEEDS_REBUILD
-    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm, load, load_next, f,
-                t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, dt, f_ext, has_ext, inv_m,
-                inv_i, x_ref, limit2, reached, counts)
+    pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory, cur[0], norm, load, load_next,
+                f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, dt, f_ext, has_ext, inv_m,
+                inv_i, x_ref, limit2, impulse, reached, counts)
     for s in range(nsteps):
         cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
@@ -558,29 +623,35 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, has_ext, in
                            counts) > 0:
                 return s, UNSTABLE_NONFINITE
             return nsteps, OK
-        bad, moved = pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, lx, ly, bounds, p, memory, cur[0], norm,
+        far = _deform(frame)
+        bad, moved = pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory, cur[0], norm,
                                  load, load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
-                                 True, dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, reached, counts)
+                                 True, dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, impulse, reached, counts)
         if bad > 0:
             return s, UNSTABLE_NONFINITE
-        if force_rebuild or moved > 0:  # the list may miss a pair: evaluate step s + 1 again after the rebuild
+        if force_rebuild or moved > 0 or far:  # the list may miss a pair: evaluate step s + 1 again after the rebuild
             discard_forces(f, t, f_ext, load_next, halo_f, halo_t)
             return s + 1, NEEDS_REBUILD
     return nsteps, OK
 
 
 @njit(cache=True)
-def close_pairs(x, v, w, radius, pi, pj, sx, sy, lx, ly, p, g, acc, dt):
+def close_pairs(x, v, w, radius, pi, pj, sx, sy, sz, frame, p, g, acc, dt):
     """Book the second half of the last dissipated work of every pair of a list about to be
     replaced (at the present positions and half-step velocities), into ``acc``; g
     (memory_rows' set) is the memory of the last evaluation."""
+    lx, ly, lz = frame[LENGTHS], frame[LENGTHS + 1], frame[LENGTHS + 2]
+    ex, ey, ez = frame[RATES], frame[RATES + 1], frame[RATES + 2]
     for k in range(pi.shape[0]):
         i = pi[k]
         j = pj[k]
         b = k // BLOCK
         o = k % BLOCK
-        pw = _closing(x[j, 0] + sx[k] * lx - x[i, 0], x[j, 1] + sy[k] * ly - x[i, 1], x[j, 2] - x[i, 2], radius[i],
-                      radius[j], v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
+        dx = x[j, 0] + sx[k] * lx - x[i, 0]
+        dy = x[j, 1] + sy[k] * ly - x[i, 1]
+        dz = x[j, 2] + sz[k] * lz - x[i, 2]
+        pw = _closing(dx, dy, dz, radius[i], radius[j], v[i, 0], v[i, 1], v[i, 2],
+                      v[j, 0] + ex * dx, v[j, 1] + ey * dy, v[j, 2] + ez * dz,
                       w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2], p,
                       (g[b, 0, o], g[b, 1, o], g[b, 2, o], g[b, 3, o], g[b, 4, o], g[b, 5, o], g[b, 6, o], g[b, 7, o],
                        g[b, 8, o]))

@@ -51,13 +51,33 @@ class _Body:
         self.r_max = float(state.radii.max())
 
 
+PRESCRIBED_MOTION = ("immobile grains with a velocity (prescribed motion, a piston) are not supported by the cuda "
+                     "backend yet; use backend = 'cpu'")
+DEFORMING_BOX = "a deforming box (strain_rate) is not supported by the cuda backend yet; use backend = 'cpu'"
+
+
 class CudaEngine(Engine):
-    """numba-cuda kernels on one GPU (kernels.py has how a step runs)."""
+    """numba-cuda kernels on one GPU (kernels.py has how a step runs).  Not yet here:
+    prescribed motion (immobile grains with a velocity) and a deforming box (strain_rate):
+    both raise NotImplementedError; the cpu backend has them."""
 
     name = "cuda"
 
+    def set_strain_rate(self, rates) -> None:
+        if np.any(np.asarray(rates) != 0.0):
+            raise NotImplementedError(DEFORMING_BOX)
+
+    def impulses(self, body: int = 0) -> np.ndarray:
+        return np.zeros((self.bodies[body].stop - self.bodies[body].start, 3))  # no grain moves prescribed here
+
+    def box(self, body: int = 0):
+        return self.bodies[body].box
+
     def __init__(self, state: State, forces, torques, external_force, params, *, dt: float, skin: float,
-                 max_overlap: float, rebuild_every_step: bool = False, checkpoint: dict | None = None):
+                 max_overlap: float, rebuild_every_step: bool = False, checkpoint: dict | None = None,
+                 strain_rate=None):
+        if strain_rate is not None:
+            self.set_strain_rate(strain_rate)
         self._setup([(state, forces, torques, external_force, params, checkpoint)], dt=dt, skin=skin,
                     max_overlap=max_overlap, rebuild_every_step=rebuild_every_step)
 
@@ -116,12 +136,12 @@ class CudaEngine(Engine):
         self._seen["external_force"] = cat([np.asarray(m[3], dtype=np.float64) for m in members])
         seen = self._seen
         immobile = seen["immobile"]
+        if np.any(seen["velocities"][immobile] != 0.0):
+            raise NotImplementedError(PRESCRIBED_MOTION)
         masses = np.concatenate([s.masses for s in states])
         inertia = np.concatenate([s.moments_of_inertia for s in states])
-        v = np.where(immobile[:, None], 0.0, seen["velocities"])
-        w = np.where(immobile[:, None], 0.0, seen["angular_velocities"])
         dev = lambda a: cuda.to_device(np.ascontiguousarray(a))  # noqa: E731
-        self._x, self._v, self._w = dev(seen["positions"].T), dev(v.T), dev(w.T)
+        self._x, self._v, self._w = (dev(seen[name].T) for name in ("positions", "velocities", "angular_velocities"))
         self._f = dev(cat([m[1] for m in members]).T)
         self._t = dev(cat([m[2] for m in members]).T)
         self._f_ext = dev(seen["external_force"].T)
