@@ -160,7 +160,7 @@ class ReferenceSystem:
     """
 
     def __init__(self, positions, radii, box, constants: Constants, dt: float, *, velocities=None,
-                 angular_velocities=None, densities=2000.0, immobile=None, external_force=None):
+                 angular_velocities=None, densities=2000.0, immobile=None, external_force=None, strain_rate=None):
         self.x = np.array(positions, dtype=float)
         n = len(self.x)
         self.v = np.zeros((n, 3)) if velocities is None else np.array(velocities, dtype=float)
@@ -171,7 +171,11 @@ class ReferenceSystem:
         self.inertia = 0.4 * self.m * self.r**2
         self.immobile = np.zeros(n, bool) if immobile is None else np.array(immobile, dtype=bool)
         self.w[self.immobile] = 0.0  # immobile grains move at their given velocity and do not spin
-        self.lx, self.ly = box.lx, box.ly
+        self.periodic = np.array(box.periodic)
+        self.lengths = np.array([box.lx, box.ly, box.lz if box.periodic[2] else 0.0], dtype=float)
+        # a deforming box: L(t) = L(0) exp(e t); positions follow affinely, velocities are
+        # relative to the flow e ⊙ x, and a pair's relative velocity has the flow's e ⊙ r
+        self.rates = np.zeros(3) if strain_rate is None else np.asarray(strain_rate, dtype=float)
         self.c = constants
         self.dt = float(dt)
         self.f_ext = np.zeros((n, 3)) if external_force is None else np.array(external_force, dtype=float)
@@ -186,8 +190,8 @@ class ReferenceSystem:
 
     def minimum_image(self, r):
         r = np.array(r, dtype=float)
-        r[..., 0] -= self.lx * np.round(r[..., 0] / self.lx)
-        r[..., 1] -= self.ly * np.round(r[..., 1] / self.ly)
+        for a in np.flatnonzero(self.periodic):
+            r[..., a] -= self.lengths[a] * np.round(r[..., a] / self.lengths[a])
         return r
 
     def evaluate(self, v, w):
@@ -202,7 +206,7 @@ class ReferenceSystem:
         sep = self.minimum_image(self.x[jj] - self.x[ii])
         touching = np.einsum("ij,ij->i", sep, sep) < (self.r[ii] + self.r[jj]) ** 2
         for i, j, r in zip(ii[touching], jj[touching], sep[touching]):
-            out = contact(r, self.r[i], self.r[j], v[i], v[j], w[i], w[j], self.c)
+            out = contact(r, self.r[i], self.r[j], v[i], v[j] + self.rates * r, w[i], w[j], self.c)
             if out is None:
                 continue
             F[i] += out["F_i"]
@@ -253,7 +257,9 @@ class ReferenceSystem:
         for power in kicks:
             for ch in CHANNELS:
                 self.dissipated[ch] -= h * power[ch]
-        self.x += self.dt * self.v  # immobile grains too, at their constant velocity
+        scale = np.exp(self.rates * self.dt)
+        self.lengths *= scale
+        self.x = self.x * scale + self.dt * self.v  # immobile grains too, at their constant velocity
         self.F, self.T, self.info = self.evaluate(self.v, self.w)
         self._u = (self.v.copy(), self.w.copy())
         self.v[mob] += h * self.F[mob] / self.m[mob, None]
@@ -276,8 +282,9 @@ class ReferenceSystem:
         return out
 
     def energies(self) -> dict:
-        kin_t = 0.5 * float(np.sum(self.m[:, None] * self.v**2))
-        kin_r = 0.5 * float(np.sum(self.inertia[:, None] * self.w**2))
+        mob = ~self.immobile  # (a prescribed grain's kinetic energy is not the system's)
+        kin_t = 0.5 * float(np.sum(self.m[mob, None] * self.v[mob] ** 2))
+        kin_r = 0.5 * float(np.sum(self.inertia[mob, None] * self.w[mob] ** 2))
         elastic = sum(c["elastic"] for c in self.info)
         adhesive = sum(c["adhesive"] for c in self.info)
         dissipated = sum(self.dissipated_now().values())

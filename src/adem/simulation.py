@@ -290,9 +290,10 @@ class Simulation:
 
     def group_work(self, select) -> float:
         """The work [J] the selected prescribed (immobile) grains have done on the rest since
-        step 0: Σ v_i · ∫ F_i dt, v_i their constant velocity (mobile grains count 0)."""
+        step 0: −Σ v_i · ∫ F_i dt, F_i the force on grain i and v_i its constant velocity
+        (mobile grains count 0)."""
         impulses = self.engine.impulses()[select]
-        return float(np.sum(self.state.velocities[select] * impulses))
+        return -float(np.sum(self.state.velocities[select] * impulses))
 
     def contact_forces(self) -> tuple:
         """(i, j, r_ij [m], F_ij [N]) of every contact of the last force evaluation: grain
