@@ -76,7 +76,8 @@ def reference_of(sim_or_state, material=SILICA, dt=DT, lever_arm="radius"):
     ext = getattr(sim_or_state, "external_force", None)
     return ReferenceSystem(state.unwrapped_positions(), state.radii, state.box, constants(material, dt, lever_arm),
                            dt, velocities=state.velocities, angular_velocities=state.angular_velocities,
-                           densities=state.densities, immobile=state.immobile, external_force=ext)
+                           densities=state.densities, immobile=state.immobile, external_force=ext,
+                           strain_rate=getattr(sim_or_state, "strain_rate", None))
 
 
 def overlap(state, i, j):
@@ -152,3 +153,20 @@ frame_every = {frame_every}
 checkpoint_every = {checkpoint_every}
 observe_every = 1000
 """
+
+
+def cut_off(run_dir, dest):
+    """A copy ``dest`` of a finished run folder as a kill mid-run leaves it: status
+    "running", no final.h5 nor results.json, the checkpoints as they were.  Returns the
+    step the run had reached."""
+    import os
+    import shutil
+
+    from adem.experiments import rundir
+
+    shutil.copytree(run_dir, dest)
+    status = rundir.read_json(os.path.join(dest, "status.json"))
+    rundir.write_json(os.path.join(dest, "status.json"), {"state": "running", "step": status["step"]})
+    for name in ("final.h5", "results.json"):
+        os.remove(os.path.join(dest, name))
+    return status["step"]
