@@ -7,11 +7,17 @@ in batches of BATCH steps (two kernels a step: forces, then the end of that step
 start of the next); the host reads one small status array per batch, so a neighbour
 rebuild or an instability stops the batch's remaining kernels on the device (their gate).
 
-An ensemble is several independent bodies, each with its own periodic box, wall, law
-parameters and accumulators, concatenated so that every kernel runs once for all of them.
+An ensemble is several independent bodies, each with its own periodic box (and strain
+rates), wall, law parameters and accumulators, concatenated so that every kernel runs once
+for all of them.
+
+A deforming box is stepped on the host, as the CPU engine steps it (L and S times exp(e dt)
+a step, kernels.py): each batch uploads the frames of its steps ahead (_frames_ahead), and
+each kernel reads the frame of its own step.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -19,7 +25,8 @@ from numba import cuda
 
 from ...model import contact
 from ...state import State
-from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, Engine
+from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, WORK_BOX, Engine, saved_accumulators
+from ..cpu.kernels import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES, new_frame
 from ..geometry import check_box, grid_shape, shifts_in_lengths
 from . import kernels as k
 
@@ -30,6 +37,20 @@ def _slots_for(count: int) -> int:
     """Neighbour slots per grain for a grain with ``count`` partners: a quarter more,
     rounded up to a multiple of 8."""
     return 8 * ((count * 5 // 4 + 7) // 8)
+
+
+_DEFORMED = np.r_[LENGTHS:LENGTHS + 3, SCALES:SCALES + 3]  # the frame entries a step of the box multiplies
+
+
+def _frames_ahead(frame: np.ndarray, steps: int) -> np.ndarray:
+    """(steps + 1, bodies, FRAME) the box frames (bodies, FRAME) now and after each of the
+    next ``steps`` steps: L and S times the factors exp(e dt) once a step, in the CPU
+    engine's arithmetic (kernels._deform there), so that both backends' boxes agree bitwise."""
+    out = np.repeat(frame[None], steps + 1, axis=0)
+    factors = frame[:, np.r_[FACTORS:FACTORS + 3, FACTORS:FACTORS + 3]]
+    for s in range(1, steps + 1):
+        out[s][:, _DEFORMED] = out[s - 1][:, _DEFORMED] * factors
+    return out
 
 
 def _mirror(memory: np.ndarray) -> np.ndarray:
@@ -51,41 +72,30 @@ class _Body:
         self.r_max = float(state.radii.max())
 
 
-PRESCRIBED_MOTION = ("immobile grains with a velocity (prescribed motion, a piston) are not supported by the cuda "
-                     "backend yet; use backend = 'cpu'")
-DEFORMING_BOX = "a deforming box (strain_rate) is not supported by the cuda backend yet; use backend = 'cpu'"
-
-
 class CudaEngine(Engine):
-    """numba-cuda kernels on one GPU (kernels.py has how a step runs).  Not yet here:
-    prescribed motion (immobile grains with a velocity) and a deforming box (strain_rate):
-    both raise NotImplementedError; the cpu backend has them."""
+    """numba-cuda kernels on one GPU (kernels.py has how a step runs), with what the cpu
+    engine has: prescribed motion (immobile grains keep their velocity; their impulses) and
+    a deforming periodic box per body (strain rates [1/s], the box's work in the
+    accumulators).  ``strain_rate`` (3,) [1/s]: the single body's rates from the start (a
+    continued checkpoint's own otherwise, else none)."""
 
     name = "cuda"
-
-    def set_strain_rate(self, rates) -> None:
-        if np.any(np.asarray(rates) != 0.0):
-            raise NotImplementedError(DEFORMING_BOX)
-
-    def impulses(self, body: int = 0) -> np.ndarray:
-        return np.zeros((self.bodies[body].stop - self.bodies[body].start, 3))  # no grain moves prescribed here
-
-    def box(self, body: int = 0):
-        return self.bodies[body].box
 
     def __init__(self, state: State, forces, torques, external_force, params, *, dt: float, skin: float,
                  max_overlap: float, rebuild_every_step: bool = False, checkpoint: dict | None = None,
                  strain_rate=None):
-        if strain_rate is not None:
-            self.set_strain_rate(strain_rate)
         self._setup([(state, forces, torques, external_force, params, checkpoint)], dt=dt, skin=skin,
                     max_overlap=max_overlap, rebuild_every_step=rebuild_every_step)
+        if strain_rate is not None:
+            self.set_strain_rate(strain_rate)
 
     @classmethod
     def ensemble(cls, members, *, dt: float, skin: float, max_overlap: float,
                  rebuild_every_step: bool = False) -> "CudaEngine":
         """One engine for several bodies: ``members`` are tuples (state, forces, torques,
-        external_force, params, checkpoint or None); all share dt, skin and the overlap limit."""
+        external_force, params, checkpoint or None); all share dt, skin and the overlap limit.
+        Each body's box deforms at its checkpoint's strain rates (attribute "strain_rate", as
+        this engine's checkpoints have it) or not at all, until set_strain_rate."""
         self = cls.__new__(cls)
         self._setup(list(members), dt=dt, skin=skin, max_overlap=max_overlap, rebuild_every_step=rebuild_every_step)
         return self
@@ -94,7 +104,7 @@ class CudaEngine(Engine):
         self.dt = float(dt)
         self.skin = float(skin)
         self.max_overlap = float(max_overlap)
-        self.limit2 = -1.0 if rebuild_every_step else (0.5 * self.skin) ** 2
+        self.rebuild_every_step = rebuild_every_step
         self.bodies = []
         start = 0
         for state, _, _, _, params, _ in members:
@@ -105,8 +115,12 @@ class CudaEngine(Engine):
         self.offsets = np.array([b.start for b in self.bodies] + [self.n], dtype=np.int64)
         self._body_of = np.repeat(np.arange(len(self.bodies), dtype=np.int32), np.diff(self.offsets))  # per grain
         self._d_offsets = cuda.to_device(self.offsets)
-        self._lengths = np.array([b.box.lengths for b in self.bodies])
-        self._d_box = cuda.to_device(self._lengths)
+        # the boxes as the kernels see them (kernels.py; self._lengths: the lengths' view),
+        # and each body's √limit2 (kernels.integrate): skin/2, skin/4 while it deforms
+        self._frame = np.array([new_frame(b.box.lengths, np.zeros(3), self.dt, 0.0) for b in self.bodies])
+        self._lengths = self._frame[:, LENGTHS:LENGTHS + 3]
+        self._limit2 = np.full(len(self.bodies), -1.0 if rebuild_every_step else (0.5 * self.skin) ** 2)
+        self._put_frame()
         self._d_periodic = cuda.to_device(np.array([b.box.periodic for b in self.bodies], dtype=np.uint8))
         self._d_params = cuda.to_device(np.array([b.params for b in self.bodies]))
         self._gate = cuda.to_device(np.zeros(2 * BATCH + 2, np.int32))
@@ -126,6 +140,39 @@ class CudaEngine(Engine):
         else:
             raise ValueError("an ensemble's members either all continue checkpoints or all start afresh")
 
+    # ------------------------------------------------------------------ the box
+    def _put_frame(self) -> None:
+        """The boxes now and the displacement limits onto the device."""
+        self._d_frame = cuda.to_device(self._frame)
+        self._d_limit2 = cuda.to_device(self._limit2)
+
+    def set_strain_rate(self, rates, body: int = 0) -> None:
+        """Deform body ``body``'s box from now on at the strain rates (3,) [1/s] (as the cpu
+        engine: while it deforms, a grain may move skin/4 from its mapped place, and the list
+        is rebuilt once the box has shrunk by (skin/2) / (2 R_max + skin))."""
+        rates = np.asarray(rates, dtype=np.float64)
+        deforming = bool(np.any(rates != 0.0))
+        rebuild_scale = 1.0 - 0.5 * self.skin / (2.0 * self.bodies[body].r_max + self.skin) if deforming else 0.0
+        row = self._frame[body]
+        row[RATES:RATES + 3] = rates
+        row[FACTORS:FACTORS + 3] = np.exp(rates * self.dt)
+        row[REBUILD_SCALE] = rebuild_scale
+        if not self.rebuild_every_step:
+            self._limit2[body] = ((0.25 if deforming else 0.5) * self.skin) ** 2
+        self._put_frame()
+
+    def _deforming(self) -> bool:
+        return bool(np.any(self._frame[:, RATES:RATES + 3] != 0.0))
+
+    def box(self, body: int = 0):
+        lengths = {name: float(length) for name, length, p in
+                   zip(("lx", "ly", "lz"), self._lengths[body], self.bodies[body].box.periodic) if p}
+        return dataclasses.replace(self.bodies[body].box, **lengths)
+
+    def impulses(self, body: int = 0) -> np.ndarray:
+        a, z = self._member(body)
+        return self._impulse.copy_to_host()[:, a:z].T.copy()
+
     # ------------------------------------------------------------------ host <-> device
     def _upload(self, members) -> None:
         """The members' states, forces, torques and external forces onto the device."""
@@ -136,12 +183,12 @@ class CudaEngine(Engine):
         self._seen["external_force"] = cat([np.asarray(m[3], dtype=np.float64) for m in members])
         seen = self._seen
         immobile = seen["immobile"]
-        if np.any(seen["velocities"][immobile] != 0.0):
-            raise NotImplementedError(PRESCRIBED_MOTION)
         masses = np.concatenate([s.masses for s in states])
         inertia = np.concatenate([s.moments_of_inertia for s in states])
         dev = lambda a: cuda.to_device(np.ascontiguousarray(a))  # noqa: E731
-        self._x, self._v, self._w = (dev(seen[name].T) for name in ("positions", "velocities", "angular_velocities"))
+        # immobile grains keep their (prescribed) velocity, and do not spin
+        w = np.where(immobile[:, None], 0.0, seen["angular_velocities"])
+        self._x, self._v, self._w = dev(seen["positions"].T), dev(seen["velocities"].T), dev(w.T)
         self._f = dev(cat([m[1] for m in members]).T)
         self._t = dev(cat([m[2] for m in members]).T)
         self._f_ext = dev(seen["external_force"].T)
@@ -152,8 +199,11 @@ class CudaEngine(Engine):
         self.inv_m = np.where(immobile, 0.0, 1.0 / masses)
         self.inv_i = np.where(immobile, 0.0, 1.0 / inertia)
         self._inv_m, self._inv_i = dev(self.inv_m), dev(self.inv_i)
-        self._masses, self._inertia = dev(masses), dev(inertia)
+        # the kinetic energies count the mobile grains only (a prescribed grain's is given)
+        self._masses = dev(np.where(immobile, 0.0, masses))
+        self._inertia = dev(np.where(immobile, 0.0, inertia))
         self._part = cuda.to_device(np.zeros((k.N_PART, self.n)))
+        self._impulse = cuda.to_device(np.zeros((3, self.n)))  # of the prescribed grains [N s]
         self._changed()
 
     def _changed(self) -> None:
@@ -180,6 +230,7 @@ class CudaEngine(Engine):
             user[:] = mine[:, a:z].T
             if name is not None:
                 self._seen[name][a:z] = mine[:, a:z].T
+        state.box = self.box(body)
 
     def take_up(self, state: State, forces, torques, external_force, body: int = 0) -> bool:
         a, z = self._member(body)
@@ -191,7 +242,9 @@ class CudaEngine(Engine):
         if len(self.bodies) > 1:
             raise ValueError("an ensemble member's state was changed between runs; change it before the "
                              "ensemble is made")
+        impulse = self._impulse.copy_to_host()
         self._upload([(state, forces, torques, external_force)])
+        self._impulse = cuda.to_device(impulse)
         self._rebuild(close=False)
         self._start_loads()
         return True
@@ -202,9 +255,13 @@ class CudaEngine(Engine):
         shape = k.launch_shape(n)
         if close:
             k.close_pairs[shape](n, self.dt, self._x, self._v, self._w, self._radius, self._body,
-                                 self._d_box, self._d_params, self._nbr, self._nsx, self._nsy, self._nsz,
+                                 self._d_frame, self._d_params, self._nbr, self._nsx, self._nsy, self._nsz,
                                  self._ncount, self._memory, self._part)
-        k.wrap[shape](n, self._x, self._images, self._body, self._d_box, self._d_periodic)
+        for b, body in enumerate(self.bodies):
+            check_box(self.box(b), body.r_max, self.skin)  # a shrinking box may have become too small
+        self._frame[:, SCALES:SCALES + 3] = 1.0
+        self._put_frame()
+        k.wrap[shape](n, self._x, self._images, self._body, self._d_frame, self._d_periodic)
         nb = len(self.bodies)
         d_lo = cuda.to_device(np.full((nb, 3), np.inf))
         d_hi = cuda.to_device(np.full((nb, 3), -np.inf))
@@ -214,7 +271,7 @@ class CudaEngine(Engine):
         fgrid = np.zeros((nb, 6))
         first = 0
         for b, body in enumerate(self.bodies):
-            counts, origin, size = grid_shape(body.box.lengths, body.box.periodic, lo[b], hi[b],
+            counts, origin, size = grid_shape(self._lengths[b], body.box.periodic, lo[b], hi[b],
                                               body.stop - body.start, 2.0 * body.r_max + self.skin)
             grid[b] = (*counts, first)
             fgrid[b] = (*origin, *size)
@@ -222,7 +279,8 @@ class CudaEngine(Engine):
         d_grid, d_fgrid = cuda.to_device(grid), cuda.to_device(fgrid)
         cell = cuda.device_array(n, np.int64)
         per_cell = cuda.to_device(np.zeros(first, np.int64))
-        k.bin_count[shape](n, self._x, self._body, self._d_box, self._d_periodic, d_grid, d_fgrid, cell, per_cell)
+        k.bin_count[shape](n, self._x, self._body, self._d_frame, self._d_periodic, d_grid, d_fgrid, cell,
+                           per_cell)
         start = np.zeros(first + 1, np.int64)
         np.cumsum(per_cell.copy_to_host(), out=start[1:])
         d_start = cuda.to_device(start)
@@ -236,7 +294,7 @@ class CudaEngine(Engine):
             self._nsz = cuda.device_array((self.slots, n), np.int8)
             self._ncount = cuda.device_array(n, np.int32)
             overflow = cuda.to_device(np.zeros(1, np.int64))
-            k.neighbours[shape](n, self._x, self._radius, self._immobile, self._body, self._d_box, self._d_periodic,
+            k.neighbours[shape](n, self._x, self._radius, self._immobile, self._body, self._d_frame, self._d_periodic,
                                 d_grid, d_fgrid, d_start, items, self.skin, self._nbr, self._nsx, self._nsy, self._nsz,
                                 self._ncount, overflow)
             most = int(overflow.copy_to_host()[0])
@@ -300,18 +358,30 @@ class CudaEngine(Engine):
         return self._load.copy_to_host()[a:z]
 
     # ------------------------------------------------------------------ stepping
+    _DRIFTS = ("start", "finish")  # the kernels that drift the grains: a step of the box each
+
     def _launch(self, kinds) -> tuple[int, int]:
         """Launch the kernels ``kinds`` (start / forces / finish / final / evaluate) gated
-        in one batch; returns (the first raising kernel's place or 0, its status)."""
+        in one batch, each with the box frame of its step; returns (the first raising
+        kernel's place or 0, its status).  The host's frame then is that of the last drift
+        that ran (a raising drift has run)."""
         n = self.n
         shape = k.launch_shape(n)
         self._flags.copy_to_device(self._zero_flags)
         self._gate.copy_to_device(self._zero_flags)
+        drifts = np.cumsum([kind in self._DRIFTS for kind in kinds])  # the step of each kernel's frame
+        if self._deforming() and drifts[-1] > 0:
+            ahead = _frames_ahead(self._frame, int(drifts[-1]))
+            d_ahead = cuda.to_device(ahead)
+            frames = [d_ahead[d] for d in range(len(ahead))]
+        else:
+            ahead, frames = None, [self._d_frame] * (int(drifts[-1]) + 1)
         for q, kind in enumerate(kinds, start=1):
+            frame = frames[drifts[q - 1]]
             if kind == "forces" or kind == "evaluate_forces":
                 k.forces[shape](q, self._gate, self._flags, n, self.dt if kind == "forces" else 0.0,
                                 self._x, self._v, self._w, self._f, self._t, self._f_ext, self._radius,
-                                self._immobile, self._body, self._d_box, self._d_params, self._nbr,
+                                self._immobile, self._body, frame, self._d_params, self._nbr,
                                 self._nsx, self._nsy, self._nsz, self._ncount, self._memory, self._norm,
                                 self._load, self._load_new, self._part, self.max_overlap)
             else:
@@ -319,13 +389,17 @@ class CudaEngine(Engine):
                 first = kind in ("start", "finish")
                 k.integrate[shape](q, self._gate, self._flags, n, self.dt, second, first, self._x, self._v,
                                    self._w, self._f, self._t, self._inv_m, self._inv_i, self._load,
-                                   self._load_new, self._x_ref, self.limit2)
+                                   self._load_new, self._x_ref, self._body, frame, self._d_limit2, self._impulse)
         flags = self._flags.copy_to_host()[1:len(kinds) + 1]
         raised = np.flatnonzero(flags)
         self._changed()
-        if raised.size == 0:
+        where = 0 if raised.size == 0 else int(raised[0]) + 1
+        if ahead is not None:
+            self._frame[:] = ahead[drifts[-1 if where == 0 else where - 1]]
+            self._put_frame()
+        if where == 0:
             return 0, OK
-        return int(raised[0]) + 1, int(flags[raised[0]])
+        return where, int(flags[where - 1])
 
     def evaluate(self) -> int:
         self._launch(("evaluate_forces", "evaluate"))
@@ -368,19 +442,21 @@ class CudaEngine(Engine):
 
     def kinetic_energies(self, body: int = 0) -> tuple[float, float]:
         r = self._reduce()[body]
-        return float(r[11]), float(r[12])
+        return float(r[k.KINETIC]), float(r[k.KINETIC + 1])
 
     def accumulators(self, body: int = 0) -> np.ndarray:
         acc = np.zeros(N_ACC)
-        acc[:OVERLAP_EXCESS] = self._reduce()[body, :OVERLAP_EXCESS]
+        r = self._reduce()[body]
+        acc[:OVERLAP_EXCESS] = r[:OVERLAP_EXCESS]
+        acc[WORK_BOX] = r[WORK_BOX]
         return acc
 
     # ------------------------------------------------------------------ snapshots and checkpoints
     _DEVICE_STATE = ("_x", "_v", "_w", "_f", "_t", "_images", "_load", "_load_new", "_x_ref", "_part", "_nbr",
-                     "_nsx", "_nsy", "_nsz", "_ncount", "_memory")
+                     "_nsx", "_nsy", "_nsz", "_ncount", "_memory", "_impulse")
 
     def snapshot(self) -> dict:
-        snap = {"rebuilds": self.rebuilds, "slots": self.slots}
+        snap = {"rebuilds": self.rebuilds, "slots": self.slots, "frame": self._frame.copy()}
         for name in self._DEVICE_STATE:
             a = getattr(self, name)
             copy = cuda.device_array_like(a)
@@ -392,6 +468,8 @@ class CudaEngine(Engine):
         for name in self._DEVICE_STATE:
             setattr(self, name, snap[name])
         self.rebuilds, self.slots = snap["rebuilds"], snap["slots"]
+        self._frame[:] = snap["frame"]
+        self._put_frame()
         self._changed()
 
     def checkpoint(self, body: int = 0) -> tuple[dict, dict]:
@@ -403,19 +481,23 @@ class CudaEngine(Engine):
         arrays = {"acc": self.accumulators(body), "x_ref": self._x_ref.copy_to_host()[:, a:z].T.copy(),
                   "order": np.arange(z - a), "pair_memory": memory.astype(np.float32),
                   "stability_load": self.stability_loads(body), "pair_i": pi[keep] - a, "pair_j": pj[keep] - a,
-                  "shift_x": metres[:, 0], "shift_y": metres[:, 1]}
+                  "shift_x": metres[:, 0], "shift_y": metres[:, 1], "impulse": self.impulses(body),
+                  "box_scale": self._frame[body, SCALES:SCALES + 3].copy()}
         if self.bodies[body].box.periodic[2]:
             arrays["shift_z"] = metres[:, 2]
-        return arrays, {"rebuilds": self.rebuilds}
+        # the strain rates too, so that an ensemble made of checkpoints (adem.Ensemble) keeps them
+        return arrays, {"rebuilds": self.rebuilds, "strain_rate": self._frame[body, RATES:RATES + 3].copy()}
 
     def _restore_checkpoints(self, checkpoints) -> None:
         """Continue saved runs (of either backend) on their saved pair lists: each half
-        list becomes the full table, each pair's memory mirrored for its second grain."""
+        list becomes the full table, each pair's memory mirrored for its second grain; the
+        boxes' scale factors and strain rates (if saved) and the impulses as saved."""
         rows, cols, shifts, mem = [], [], [], []
         x_ref = np.empty((self.n, 3))
         load = np.empty(self.n)
+        impulse = np.zeros((self.n, 3))
         part = np.zeros((k.N_PART, self.n))
-        for body, ck in zip(self.bodies, checkpoints):
+        for b, (body, ck) in enumerate(zip(self.bodies, checkpoints)):
             order = np.asarray(ck["order"], dtype=np.int64) + body.start
             i, j = order[ck["pair_i"]], order[ck["pair_j"]]
             lengths = body.box.lengths
@@ -428,9 +510,15 @@ class CudaEngine(Engine):
             mem += [table, _mirror(table)]
             x_ref[order] = ck["x_ref"]
             load[order] = ck["stability_load"]
-            acc = np.asarray(ck["acc"])
+            if "impulse" in ck:
+                impulse[order] = ck["impulse"]
+            acc = saved_accumulators(ck)
             part[:OVERLAP_EXCESS, body.start] = acc[:OVERLAP_EXCESS]  # the saved totals, carried by one grain
+            part[WORK_BOX, body.start] = acc[WORK_BOX]
             self.rebuilds = max(self.rebuilds, int(ck.get("rebuilds", 0)))
+            if "strain_rate" in ck:
+                self.set_strain_rate(ck["strain_rate"], b)
+            self._frame[b, SCALES:SCALES + 3] = ck.get("box_scale", 1.0)
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         by_row = np.argsort(rows, kind="stable")
         counts = np.bincount(rows, minlength=self.n)
@@ -448,4 +536,6 @@ class CudaEngine(Engine):
         self._ncount, self._memory = dev(counts.astype(np.int32)), dev(memory)
         self._x_ref = dev(np.ascontiguousarray(x_ref.T))
         self._part = dev(part)
+        self._impulse = dev(np.ascontiguousarray(impulse.T))
+        self._put_frame()
         self._set_loads(self._friction_norms(), load)

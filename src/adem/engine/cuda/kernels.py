@@ -11,17 +11,31 @@ Quantities of a pair (energies, dissipated power, contact count) are counted on 
 side of its lower index.
 
 Arrays are structure-of-arrays: x[k, i] (k = 0, 1, 2), neighbour tables nbr[slot, i].
-Grains of all bodies are concatenated; ``body[i]`` names grain i's body, whose periodic
-lengths are box[b] (x, y, z; 0 along an open axis) and whose law parameters are params[b].
+Grains of all bodies are concatenated; ``body[i]`` names grain i's body, whose box is
+frame[b] and whose law parameters are params[b].  A body's ``frame`` row is the CPU
+kernels' box frame (adem.engine.cpu.kernels.new_frame): the periodic lengths L [m] (x, y,
+z; 0 along an open axis), the strain rates e = d ln L / dt [1/s], the factors exp(e dt) of
+one step, the factors S = L / L_build since the neighbour list was built and the least S
+before the list may miss a pair.  The host steps the box (engine.py: L and S times
+exp(e dt) a step, as the CPU's ``_deform``) and hands each kernel the frame of its step.
+A deforming box maps positions affinely: the drift is x ← x exp(e dt) + v dt (v the
+peculiar velocity), and the contact law sees the relative velocity u_j − u_i + e ⊙ r_ij.
+The streaming term goes to the velocity of the pair's higher index on both sides (``_streaming``),
+so the two evaluations stay exact mirrors; with e = 0 every factor is 1.0 and nothing is added.
+
+Grains with inv_m = 0 (immobile) keep their velocity: prescribed motion, a wall at rest or
+a piston.  Before each drift such a grain adds its force times dt to its ``impulse``.
 
 Every kernel of a batch of steps is gated: kernel q runs only if no kernel before it
 raised a status (flags[q'] ≠ 0, q' < q), so the host can launch many steps and read one
 small array back at the end (engine.py).  The raising kernel's own grains all finish it.
 
-Per-grain accumulators ``part`` (rows as the accumulator layout of engine/base.py):
-0–3 dissipated energy by channel so far [J], 4 elastic, 5 adhesive energy [J], 6–8 the
-contact force on the grain if it is a wall grain [N], 9 contacts, 10 largest overlap [m]
-(of the last evaluation); rows 11, 12 the kinetic energies when asked for (reduce).
+Per-grain accumulators ``part`` (rows 0–10 and 12 as the accumulator layout of
+engine/base.py): 0–3 dissipated energy by channel so far [J], 4 elastic, 5 adhesive energy
+[J], 6–8 the contact force on the grain if it is a wall grain [N], 9 contacts, 10 largest
+overlap [m] (of the last evaluation), 12 the work of the deforming box so far [J]; row 11
+is unused (an overlap beyond the limit raises a flag instead); rows KINETIC, KINETIC + 1
+the kinetic energies of the mobile grains when asked for (reduce).
 """
 from __future__ import annotations
 
@@ -30,14 +44,16 @@ import types
 from numba import config, cuda
 
 from ...model import contact
-from ..base import NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
+from ..base import MAX_OVERLAP, NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP, WORK_BOX
+from ..cpu.kernels import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES
 from ..geometry import nearest_image, wrap_coordinate
 
 # Numba's CUDA simulator runs every thread of a block as a Python thread: small blocks there
 SIMULATOR = bool(config.ENABLE_CUDASIM)
 THREADS = 128           # threads per block of the per-grain kernels (at most; launch_shape)
 REDUCE_THREADS = 16 if SIMULATOR else 256    # threads per block of reduce (a power of two)
-N_PART = 13             # rows of ``part``
+KINETIC = 13            # the rows of ``part`` with the kinetic energies (translation, rotation)
+N_PART = 15             # rows of ``part``
 
 _HELPERS = ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
             "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion",
@@ -80,24 +96,50 @@ def _gate(q, gate, flags, i, n):
 
 
 @cuda.jit(device=True)
-def _separation(x, i, j, k, nsx, nsy, nsz, box, b):
+def _separation(x, i, j, k, nsx, nsy, nsz, frame, b):
     """x_j − x_i of slot k of grain i with j's periodic shifts [box lengths], computed from
     the lower index as the CPU engine does ((x_j + s L) − x_i), negated for the higher one."""
-    sx = nsx[k, i] * box[b, 0]
-    sy = nsy[k, i] * box[b, 1]
-    sz = nsz[k, i] * box[b, 2]
+    sx = nsx[k, i] * frame[b, LENGTHS]
+    sy = nsy[k, i] * frame[b, LENGTHS + 1]
+    sz = nsz[k, i] * frame[b, LENGTHS + 2]
     if i < j:
         return (x[0, j] + sx - x[0, i], x[1, j] + sy - x[1, i], x[2, j] + sz - x[2, i])
     return (-(x[0, i] - sx - x[0, j]), -(x[1, i] - sy - x[1, j]), -(x[2, i] - sz - x[2, j]))
 
 
+@cuda.jit(device=True)
+def _deforming(frame, b):
+    """Whether body b's box deforms (a strain rate ≠ 0)."""
+    return frame[b, RATES] != 0.0 or frame[b, RATES + 1] != 0.0 or frame[b, RATES + 2] != 0.0
+
+
+@cuda.jit(device=True)
+def _streaming(v, i, j, d, frame, b):
+    """The velocities (u_i, u_j) [m/s] (3 each) that grain i's side hands the contact law for
+    the pair with j at x_j − x_i = d: with the box deforming, the streaming velocity e ⊙ r
+    (r from the lower index to the higher) added to the higher index's, so that
+    u_j − u_i = v_j − v_i + e ⊙ d bitwise mirrored between the two sides."""
+    ui = (v[0, i], v[1, i], v[2, i])
+    uj = (v[0, j], v[1, j], v[2, j])
+    if not _deforming(frame, b):
+        return ui, uj
+    ex = frame[b, RATES]
+    ey = frame[b, RATES + 1]
+    ez = frame[b, RATES + 2]
+    if i < j:
+        return ui, (uj[0] + ex * d[0], uj[1] + ey * d[1], uj[2] + ez * d[2])
+    return (ui[0] - ex * d[0], ui[1] - ey * d[1], ui[2] - ez * d[2]), uj
+
+
 @cuda.jit
-def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, body, box, params, nbr, nsx, nsy,
+def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, body, frame, params, nbr, nsx, nsy,
            nsz, ncount, memory, norm, load, load_new, part, overlap_limit):
     """Forces and torques on every grain from its neighbour list into f, t (from f_ext);
     the pairs' memory updated in place (each slot is its grain's own); the next stability
-    loads into load_new; the per-grain accumulators; UNSTABLE_OVERLAP raised if an overlap
-    exceeds overlap_limit · min(R_i, R_j).  dt_diss = 0: nothing dissipated (not a step)."""
+    loads into load_new; the per-grain accumulators, the deforming box's work among them
+    (its power −F_j · (e ⊙ r_ij) times dt_diss, on the lower index's side); UNSTABLE_OVERLAP
+    raised if an overlap exceeds overlap_limit · min(R_i, R_j).  dt_diss = 0: nothing
+    dissipated (not a step)."""
     i = cuda.grid(1)
     if not _gate(q, gate, flags, i, n):
         return
@@ -118,12 +160,15 @@ def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, b
     p_w = 0.0
     contacts = 0.0
     ov_max = 0.0
+    p_box = 0.0
     weights = 0.0
     excess = False
+    deforming = _deforming(frame, b)
     for k in range(ncount[i]):
         j = nbr[k, i]
-        dx, dy, dz = _separation(x, i, j, k, nsx, nsy, nsz, box, b)
-        r = _pair(dx, dy, dz, ri, radius[j], v[0, i], v[1, i], v[2, i], v[0, j], v[1, j], v[2, j],
+        d = _separation(x, i, j, k, nsx, nsy, nsz, frame, b)
+        ui, uj = _streaming(v, i, j, d, frame, b)
+        r = _pair(d[0], d[1], d[2], ri, radius[j], ui[0], ui[1], ui[2], uj[0], uj[1], uj[2],
                   w[0, i], w[1, i], w[2, i], w[0, j], w[1, j], w[2, j], p,
                   (memory[0, k, i], memory[1, k, i], memory[2, k, i], memory[3, k, i], memory[4, k, i],
                    memory[5, k, i], memory[6, k, i], memory[7, k, i], memory[8, k, i]), load[i], load[j])
@@ -148,6 +193,9 @@ def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, b
                 e_el += r[9]
                 e_ad += r[10]
                 contacts += 1.0
+                if deforming:  # r[0:3] is the force on i: −F_j
+                    p_box += (r[0] * frame[b, RATES] * d[0] + r[1] * frame[b, RATES + 1] * d[1]
+                              + r[2] * frame[b, RATES + 2] * d[2])
             ov_max = max(ov_max, delta)
             if delta - overlap_limit * min(ri, radius[j]) > 0.0:
                 excess = True
@@ -162,6 +210,7 @@ def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, b
     part[1, i] += p_s * dt_diss
     part[2, i] += p_r * dt_diss
     part[3, i] += p_w * dt_diss
+    part[WORK_BOX, i] += p_box * dt_diss
     part[4, i] = e_el
     part[5, i] = e_ad
     wall = immobile[i] != 0
@@ -176,12 +225,14 @@ def forces(q, gate, flags, n, dt_diss, x, v, w, f, t, f_ext, radius, immobile, b
 
 @cuda.jit
 def integrate(q, gate, flags, n, dt, second_half, first_half, x, v, w, f, t, inv_m, inv_i, load, load_new, x_ref,
-              limit2):
+              body, frame, limit2, impulse):
     """The end of a step and the start of the next, per grain: the loads of the last
     evaluation taken over, its force checked (UNSTABLE_NONFINITE), with ``second_half`` the
-    second half kick, with ``first_half`` the next first half kick and drift
-    (NEEDS_REBUILD raised if the grain is now more than √limit2 from x_ref; limit2 < 0
-    raises it always)."""
+    second half kick, with ``first_half`` the next first half kick (an immobile grain adds
+    f dt to its impulse [N s] instead) and the drift in the box ``frame`` of the new step
+    (NEEDS_REBUILD raised if the grain is now more than √limit2[body] [m] from its place
+    x_ref · S at the list's build, limit2 < 0 raises it always, or if its body's box has
+    shrunk to S below the frame's rebuild scale)."""
     i = cuda.grid(1)
     if not _gate(q, gate, flags, i, n):
         return
@@ -199,21 +250,28 @@ def integrate(q, gate, flags, n, dt, second_half, first_half, x, v, w, f, t, inv
             v[k, i] += f[k, i] * im
             w[k, i] += t[k, i] * ii
     if first_half:
+        b = body[i]
+        fixed = inv_m[i] == 0.0
         d2 = 0.0
+        low = frame[b, SCALES]
         for k in range(3):
+            if fixed:
+                impulse[k, i] += f[k, i] * dt
             v[k, i] += f[k, i] * im
             w[k, i] += t[k, i] * ii
-            x[k, i] += v[k, i] * dt
-            d = x[k, i] - x_ref[k, i]
+            x[k, i] = x[k, i] * frame[b, FACTORS + k] + v[k, i] * dt
+            d = x[k, i] - x_ref[k, i] * frame[b, SCALES + k]
             d2 += d * d
-        if d2 > limit2:
+            low = min(low, frame[b, SCALES + k])
+        if d2 > limit2[b] or low < frame[b, REBUILD_SCALE]:
             cuda.atomic.max(flags, q, NEEDS_REBUILD)
 
 
 @cuda.jit
-def close_pairs(n, dt, x, v, w, radius, body, box, params, nbr, nsx, nsy, nsz, ncount, memory, part):
+def close_pairs(n, dt, x, v, w, radius, body, frame, params, nbr, nsx, nsy, nsz, ncount, memory, part):
     """Book the second half of the last dissipated work of every listed pair (on its lower
-    index's side) before the list is replaced (adem.model.contact.closing_power)."""
+    index's side) before the list is replaced (adem.model.contact.closing_power), with the
+    relative velocity of the deforming box as the forces see it."""
     i = cuda.grid(1)
     if i >= n:
         return
@@ -222,8 +280,9 @@ def close_pairs(n, dt, x, v, w, radius, body, box, params, nbr, nsx, nsy, nsz, n
     for k in range(ncount[i]):
         j = nbr[k, i]
         if i < j:
-            dx, dy, dz = _separation(x, i, j, k, nsx, nsy, nsz, box, b)
-            pw = _closing(dx, dy, dz, radius[i], radius[j], v[0, i], v[1, i], v[2, i], v[0, j], v[1, j], v[2, j],
+            d = _separation(x, i, j, k, nsx, nsy, nsz, frame, b)
+            ui, uj = _streaming(v, i, j, d, frame, b)
+            pw = _closing(d[0], d[1], d[2], radius[i], radius[j], ui[0], ui[1], ui[2], uj[0], uj[1], uj[2],
                           w[0, i], w[1, i], w[2, i], w[0, j], w[1, j], w[2, j], p,
                           (memory[0, k, i], memory[1, k, i], memory[2, k, i], memory[3, k, i], memory[4, k, i],
                            memory[5, k, i], memory[6, k, i], memory[7, k, i], memory[8, k, i]))
@@ -233,22 +292,24 @@ def close_pairs(n, dt, x, v, w, radius, body, box, params, nbr, nsx, nsy, nsz, n
 
 @cuda.jit
 def kinetic(n, v, w, masses, inertia, part):
-    """½ m v² and ½ I ω² of every grain into part rows 11, 12."""
+    """½ m v² and ½ I ω² of every grain into part rows KINETIC, KINETIC + 1 (masses and
+    inertia 0 for the immobile grains: their motion is given, not the body's)."""
     i = cuda.grid(1)
     if i < n:
-        part[11, i] = 0.5 * masses[i] * (v[0, i] ** 2 + v[1, i] ** 2 + v[2, i] ** 2)
-        part[12, i] = 0.5 * inertia[i] * (w[0, i] ** 2 + w[1, i] ** 2 + w[2, i] ** 2)
+        part[KINETIC, i] = 0.5 * masses[i] * (v[0, i] ** 2 + v[1, i] ** 2 + v[2, i] ** 2)
+        part[KINETIC + 1, i] = 0.5 * inertia[i] * (w[0, i] ** 2 + w[1, i] ** 2 + w[2, i] ** 2)
 
 
 @cuda.jit
 def reduce(offsets, values, out):
-    """out[b, r] = the sum over body b's grains of values[r] (row 10, the largest overlap:
-    the maximum), one block per body, in a fixed tree order: the same bits at every call."""
+    """out[b, r] = the sum over body b's grains of values[r] (row MAX_OVERLAP, the largest
+    overlap: the maximum), one block per body, in a fixed tree order: the same bits at every
+    call."""
     b = cuda.blockIdx.x
     tid = cuda.threadIdx.x
     shared = cuda.shared.array(REDUCE_THREADS, dtype="float64")
     for r in range(values.shape[0]):
-        is_max = r == 10
+        is_max = r == MAX_OVERLAP
         s = 0.0
         for i in range(offsets[b] + tid, offsets[b + 1], REDUCE_THREADS):
             s = max(s, values[r, i]) if is_max else s + values[r, i]
@@ -267,7 +328,7 @@ def reduce(offsets, values, out):
 
 # ---------------------------------------------------------------------- neighbour list
 @cuda.jit
-def wrap(n, x, images, body, box, periodic):
+def wrap(n, x, images, body, frame, periodic):
     """Fold the periodic coordinates into [0, L) of the grain's body and count the
     crossings in images."""
     i = cuda.grid(1)
@@ -277,7 +338,7 @@ def wrap(n, x, images, body, box, periodic):
     for k in range(3):
         if periodic[b, k] == 0:
             continue
-        x[k, i], c = _wrap_coordinate(x[k, i], box[b, k])
+        x[k, i], c = _wrap_coordinate(x[k, i], frame[b, LENGTHS + k])
         images[k, i] += c
 
 
@@ -293,29 +354,29 @@ def bounds(n, x, body, lo, hi):
 
 
 @cuda.jit(device=True)
-def _cell_of(c, k, b, box, periodic, counts, fgrid):
+def _cell_of(c, k, b, frame, periodic, counts, fgrid):
     """The cell along axis k of coordinate c in body b's grid: counts[b] = (nx, ny, nz,
     first cell), fgrid[b] = (origin (3), size (3)) [m]."""
     if periodic[b, k] != 0:
-        return min(int(c / box[b, k] * counts[b, k]), counts[b, k] - 1)
+        return min(int(c / frame[b, LENGTHS + k] * counts[b, k]), counts[b, k] - 1)
     return min(int((c - fgrid[b, k]) / fgrid[b, 3 + k]), counts[b, k] - 1)
 
 
 @cuda.jit(device=True)
-def _cell(x, i, b, box, periodic, counts, fgrid):
-    return (_cell_of(x[0, i], 0, b, box, periodic, counts, fgrid), _cell_of(x[1, i], 1, b, box, periodic, counts, fgrid),
-            _cell_of(x[2, i], 2, b, box, periodic, counts, fgrid))
+def _cell(x, i, b, frame, periodic, counts, fgrid):
+    return (_cell_of(x[0, i], 0, b, frame, periodic, counts, fgrid), _cell_of(x[1, i], 1, b, frame, periodic, counts, fgrid),
+            _cell_of(x[2, i], 2, b, frame, periodic, counts, fgrid))
 
 
 @cuda.jit
-def bin_count(n, x, body, box, periodic, counts, fgrid, cell, per_cell):
+def bin_count(n, x, body, frame, periodic, counts, fgrid, cell, per_cell):
     """Each grain's cell (z-major within its body, bodies one after another) and the
     number of grains per cell."""
     i = cuda.grid(1)
     if i >= n:
         return
     b = body[i]
-    ix, iy, iz = _cell(x, i, b, box, periodic, counts, fgrid)
+    ix, iy, iz = _cell(x, i, b, frame, periodic, counts, fgrid)
     c = counts[b, 3] + (iz * counts[b, 1] + iy) * counts[b, 0] + ix
     cell[i] = c
     cuda.atomic.add(per_cell, c, 1)
@@ -364,7 +425,7 @@ def _neighbour_cell(i, o, n, periodic):
 
 
 @cuda.jit
-def neighbours(n, x, radius, immobile, body, box, periodic, counts, fgrid, start, items, skin, nbr, nsx, nsy, nsz,
+def neighbours(n, x, radius, immobile, body, frame, periodic, counts, fgrid, start, items, skin, nbr, nsx, nsy, nsz,
                ncount, overflow):
     """Every grain's partners within R_i + R_j + skin (both grains immobile: left out), in
     the CPU engine's cell order (z, x, y offsets) and ascending index within a cell, with
@@ -380,7 +441,7 @@ def neighbours(n, x, radius, immobile, body, box, periodic, counts, fgrid, start
     px = periodic[b, 0] != 0
     py = periodic[b, 1] != 0
     pz = periodic[b, 2] != 0
-    ix, iy, iz = _cell(x, i, b, box, periodic, counts, fgrid)
+    ix, iy, iz = _cell(x, i, b, frame, periodic, counts, fgrid)
     ox0, ox1 = _offsets(nx, px)
     oy0, oy1 = _offsets(ny, py)
     oz0, oz1 = _offsets(nz, pz)
@@ -410,11 +471,11 @@ def neighbours(n, x, radius, immobile, body, box, periodic, counts, fgrid, start
                     sy = 0
                     sz = 0
                     if px:
-                        sx, dx = _nearest_image(dx, box[b, 0])
+                        sx, dx = _nearest_image(dx, frame[b, LENGTHS + 0])
                     if py:
-                        sy, dy = _nearest_image(dy, box[b, 1])
+                        sy, dy = _nearest_image(dy, frame[b, LENGTHS + 1])
                     if pz:
-                        sz, ddz = _nearest_image(ddz, box[b, 2])
+                        sz, ddz = _nearest_image(ddz, frame[b, LENGTHS + 2])
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + ddz * ddz < cut * cut:
                         if count < slots:
