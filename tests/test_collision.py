@@ -3,7 +3,6 @@ the two-grain sticking threshold against the independent reference, a symmetric 
 collision, momentum conservation, bad input, and a run folder end to end."""
 import json
 import os
-import shutil
 import subprocess
 import sys
 
@@ -13,7 +12,7 @@ import pytest
 import adem
 from adem.experiments import collision, rundir, runs
 from adem.io.config import ConfigError, resolve_config
-from helpers import DT, R, SILICA, angular_momentum, momentum
+from helpers import DT, R, SILICA, angular_momentum, cut_off, momentum
 from reference import ReferenceSystem, constants
 
 KEYS = ("outcome", "fragment_masses", "largest_fraction", "growth_efficiency", "n_fragments", "filling_largest",
@@ -241,14 +240,10 @@ def test_collision_run_analyses_again_and_resumes_after_a_kill(finished, tmp_pat
     again = runs.analyze_run(run_dir, plots=False)
     assert json.loads(json.dumps(again, default=rundir._jsonable)) == rundir.read_json(os.path.join(run_dir, "results.json"))
     assert same(runs.resume_run(run_dir, progress=False), results)             # finished: re-analysed
-    killed = str(tmp_path / "killed")                                          # as a kill leaves it:
-    shutil.copytree(run_dir, killed)
-    status = rundir.read_json(os.path.join(killed, "status.json"))
-    rundir.write_json(os.path.join(killed, "status.json"), {"state": "running", "step": status["step"]})
-    for name in ("final.h5", "results.json"):
-        os.remove(os.path.join(killed, name))
+    killed = str(tmp_path / "killed")
+    step = cut_off(run_dir, killed)                                            # as a kill leaves it
     checkpoints = sorted(os.listdir(os.path.join(killed, "checkpoints")))
-    assert int(checkpoints[-1][5:17]) < status["step"]                        # it goes back and runs again
+    assert int(checkpoints[-1][5:17]) < step                                  # it goes back and runs again
     resumed = runs.resume_run(killed, progress=False)
     assert same(resumed, results)
     a, b = (adem.Simulation.load(os.path.join(d, "final.h5")).state for d in (run_dir, killed))

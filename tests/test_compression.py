@@ -4,7 +4,6 @@ the energy budget closes, bad input names the key, a run folder holds every resu
 resumes after a kill, and the study axes."""
 import json
 import os
-import shutil
 
 import numpy as np
 import pytest
@@ -12,8 +11,8 @@ import pytest
 import adem
 from adem.build import porous_cuboid, save_body
 from adem.experiments import compression, rundir, runs
-from adem.io.config import ConfigError, resolve_config
-from helpers import R
+from adem.io.config import ConfigError, dump_toml, resolve_config
+from helpers import R, cut_off
 
 V_GRAIN = 4 / 3 * np.pi * R**3
 CURVE = ("time", "filling", "pressure", "contact_pressure", "coordination", "height")
@@ -186,35 +185,14 @@ def test_a_body_file_at_or_above_the_target_or_in_the_wrong_box_is_refused_namin
 
 
 # ----------------------------------------------------------------------------- a run folder
-TINY = """
-[scenario]
-kind = "compression"
-[aggregate]
-length = 12
-width = 12
-filling = 0.15
-[compression]
-mode = "isotropic"
-strain_rate = 1e5
-target_filling = 0.2
-check_rate = true
-bins = 10
-[run]
-max_time = 2e-5
-observe_every = 500
-frame_every = 10000
-checkpoint_every = 15000
-threads = 1
-"""
+TINY = dump_toml(config("isotropic", check_rate=True, run={"frame_every": 10000, "checkpoint_every": 15000}))
+"""The tiny isotropic compression with the half-rate check, as a configuration file."""
 
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("compression")
-    path = tmp / "tiny.toml"
-    path.write_text(TINY)
-    run_dir = str(tmp / "run")
-    return run_dir, runs.start_run(str(path), run_dir, progress=False)
+    (tmp := tmp_path_factory.mktemp("compression")).joinpath("tiny.toml").write_text(TINY)
+    return str(tmp / "run"), runs.start_run(str(tmp / "tiny.toml"), str(tmp / "run"), progress=False)
 
 
 def test_compression_run_folder_holds_every_result(finished):
@@ -238,14 +216,10 @@ def test_compression_run_analyses_again_and_resumes_after_a_kill(finished, tmp_p
                          == {k: v for k, v in b.items() if k != "grain_steps_per_second"})
     jsonable = lambda r: json.loads(json.dumps(r, default=rundir._jsonable))  # noqa: E731
     assert jsonable(runs.analyze_run(run_dir, plots=False)) == rundir.read_json(os.path.join(run_dir, "results.json"))
-    killed = str(tmp_path / "killed")                                          # as a kill leaves it:
-    shutil.copytree(run_dir, killed)
-    status = rundir.read_json(os.path.join(killed, "status.json"))
-    rundir.write_json(os.path.join(killed, "status.json"), {"state": "running", "step": status["step"]})
-    for name in ("final.h5", "results.json"):
-        os.remove(os.path.join(killed, name))
+    killed = str(tmp_path / "killed")
+    step = cut_off(run_dir, killed)                                            # as a kill leaves it
     checkpoints = sorted(os.listdir(os.path.join(killed, "checkpoints")))
-    assert 0 < int(checkpoints[-1][5:17]) < status["step"]                    # it goes back and runs again
+    assert 0 < int(checkpoints[-1][5:17]) < step                              # it goes back and runs again
     assert same(jsonable(runs.resume_run(killed, progress=False)), jsonable(results))
     a, b = (adem.Simulation.load(os.path.join(d, "final.h5")) for d in (run_dir, killed))
     assert np.array_equal(a.state.positions, b.state.positions) and np.array_equal(a.state.velocities, b.state.velocities)
@@ -268,15 +242,15 @@ def test_a_compression_study_overlays_the_curves_and_tabulates_the_fits(tmp_path
     pytest.importorskip("dask.distributed")
     from adem.experiments import study
 
-    (tmp_path / "base.toml").write_text(TINY.replace("check_rate = true", "check_rate = false"))
+    (tmp_path / "base.toml").write_text(TINY.replace("check_rate = true", "check_rate = false", 1))
     (tmp_path / "study.toml").write_text(STUDY)
     s = study.load_study(str(tmp_path / "study.toml"))
-    assert s.kind == "compression"
-    assert s.axes == ["compression.strain_rate", "material.surface_energy", "aggregate.filling"]
-    assert [p.name for p in s.points] == ["main-rate200000.00", "main-rate100000.00", "gamma-gamma0.02-phi0.16"]
+    names = ["main-rate200000.00", "main-rate100000.00", "gamma-gamma0.02-phi0.16"]
+    assert (s.kind, s.axes, [p.name for p in s.points]) == (
+        "compression", ["compression.strain_rate", "material.surface_energy", "aggregate.filling"], names)
+    summary = study.run_study(str(tmp_path / "study.toml"), str(tmp_path / "out"), workers=2, progress=False)
+    assert not summary["failed"] and sorted(summary["finished"]) == sorted(names)
     out = str(tmp_path / "out")
-    summary = study.run_study(str(tmp_path / "study.toml"), out, workers=2, progress=False)
-    assert not summary["failed"] and len(summary["finished"]) == 3
     rows = study.study_table(s, out)
     assert {"strain_rate", "filling", "surface_energy", "fits.compression_law.c", "fits.power_law.exponent"} <= set(rows[0])
     report = open(os.path.join(out, "report.md")).read()
@@ -286,12 +260,12 @@ def test_a_compression_study_overlays_the_curves_and_tabulates_the_fits(tmp_path
     assert len(fits) == 3 and {f["name"] for f in fits} == {p.name for p in s.points}
 
 
-@pytest.mark.parametrize("axis, message", [("velocity = [0.1]", "unknown axis key 'velocity'"),
-                                           ('"impact.gap" = [1.0]', "belongs to scenario.kind = 'impact'")])
-def test_a_compression_study_refuses_the_impact_axes(tmp_path, axis, message):
+def test_a_compression_study_refuses_the_impact_axes(tmp_path):
     from adem.experiments import study
 
     (tmp_path / "base.toml").write_text(TINY)
-    (tmp_path / "study.toml").write_text(f'[study]\nbase = "base.toml"\n{axis}\n')
-    with pytest.raises(study.StudyError, match=message):
-        study.load_study(str(tmp_path / "study.toml"))
+    for axis, message in (("velocity = [0.1]", "unknown axis key 'velocity'"),
+                          ('"impact.gap" = [1.0]', "belongs to scenario.kind = 'impact'")):
+        (tmp_path / f"{axis[:3]}.toml").write_text(f'[study]\nbase = "base.toml"\n{axis}\n')
+        with pytest.raises(study.StudyError, match=message):
+            study.load_study(str(tmp_path / f"{axis[:3]}.toml"))
