@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import adem
-from helpers import DT, PAIR_BOX, R, SILICA, colliding_pair, impact_setup
+from helpers import DT, PAIR_BOX, R, SILICA, colliding_pair, impact_setup, tree_aggregate
 
 pytest.importorskip("numba_cuda")
 from adem.engine import cuda as cuda_backend  # noqa: E402
@@ -25,13 +25,18 @@ def _relative(a, b):
 
 
 def assert_same_run(gpu, cpu, tol=TOL):
-    """Positions, velocities, spins and every energy channel agree to ``tol`` (relative to
-    the largest value of each; energies relative to the largest energy of the run)."""
+    """Positions, velocities, spins, forces, the prescribed grains' impulses, every energy
+    channel and the work of the box and of the prescribed grains agree to ``tol`` (relative
+    to the largest value of each; energies and works relative to the largest energy of the
+    run); the boxes are the same."""
     for name in ("positions", "velocities", "angular_velocities"):
         assert _relative(getattr(gpu.state, name), getattr(cpu.state, name)) < tol, name
     assert np.array_equal(gpu.state.images, cpu.state.images)
+    assert _relative(gpu.forces, cpu.forces) < tol
+    assert _relative(gpu.engine.impulses(), cpu.engine.impulses()) < tol
+    np.testing.assert_allclose(gpu.state.box.lengths, cpu.state.box.lengths, rtol=1e-15)
     og, oc = gpu.observables(), cpu.observables()
-    energies = [k for k in oc if k.startswith(("kinetic", "elastic", "adhesive", "dissipated", "total"))]
+    energies = [k for k in oc if k.startswith(("kinetic", "elastic", "adhesive", "dissipated", "total", "work"))]
     scale = max(abs(oc[k]) for k in energies)
     for key in energies:
         assert abs(og[key] - oc[key]) <= tol * scale, (key, og[key], oc[key])
@@ -179,3 +184,128 @@ def test_run_configuration_with_backend_cuda_and_no_gpu_fails_naming_the_key(tmp
     config.write_text(TINY_RUN_TOML.format(max_time=1e-9, frame_every=10, checkpoint_every=10) + 'backend = "gpu"\n')
     assert cli.main(["run", str(config), "--out", str(tmp_path / "run2"), "--quiet"]) == 2
     assert "run.backend" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- prescribed motion, a deforming box
+def _cpu(state, **kw):
+    return adem.Simulation(state.copy(), dt=DT, threads=1, **kw)
+
+
+def _gpu(state, **kw):
+    return adem.Simulation(state.copy(), dt=DT, backend="cuda", **kw)
+
+
+def squeezed_cluster(rng, speed=1.0, gap=0.005):
+    """A 4-grain tree aggregate bonded (at δ_eq) by its lowest grain to a floor of three
+    immobile grains at rest, under a piston of three immobile grains moving down at
+    ``speed`` [m/s], its middle grain ``gap`` R above the body's top grain, in an open box.
+    Returns (state, floor mask, piston mask)."""
+    body = tree_aggregate(4, rng)
+    low, top = np.argmin(body[:, 2]), np.argmax(body[:, 2])
+    row = np.array([[0.0, 0.0, 0.0], [2 * R, 0.0, 0.0], [-2 * R, 0.0, 0.0]])  # a wall of three grains
+    floor = body[low] - [0.0, 0.0, 2 * R - SILICA.equilibrium_overlap] + row
+    piston = body[top] + [0.0, 0.0, (2 + gap) * R] + row
+    x = np.concatenate([body, floor, piston])
+    v = np.zeros_like(x)
+    v[7:] = (0.0, 0.0, -speed)
+    kind = np.repeat([0, 1, 2], [4, 3, 3])
+    state = adem.State(x, R, adem.Box(None, None, periodic=(False, False, False)), velocities=v,
+                       immobile=kind > 0, densities=SILICA.density)
+    return state, kind == 1, kind == 2
+
+
+def test_a_cluster_squeezed_by_a_piston_of_prescribed_grains_matches_the_cpu_backend():
+    state, floor, piston = squeezed_cluster(np.random.default_rng(11))
+    gpu, cpu = _gpu(state), _cpu(state)
+    gpu.run(300)
+    cpu.run(300)
+    assert_same_run(gpu, cpu)
+    for group in (floor, piston):
+        np.testing.assert_allclose(gpu.group_force(group), cpu.group_force(group), rtol=0,
+                                   atol=TOL * np.abs(cpu.group_force(piston)).max())
+    assert gpu.group_work(piston) > 0 and gpu.group_work(floor) == 0.0
+    assert np.abs(cpu.engine.impulses()[floor]).max() > 0  # the floor holds the body: an impulse, no work
+    # the piston moves as prescribed, unmoved by the body
+    np.testing.assert_allclose(gpu.state.positions[piston], state.positions[piston] + state.velocities[piston]
+                               * gpu.time, rtol=0, atol=1e-12 * R)
+    assert np.array_equal(gpu.state.velocities[piston], state.velocities[piston])
+    assert np.all(gpu.state.angular_velocities[piston] == 0.0)
+    assert np.array_equal(gpu.state.positions[floor], state.positions[floor])
+
+
+RATE = -5e5  # 1/s: the box shrinks by 2.5e-5 a step
+SHRINK_SKIN = 0.01 * R  # the list is rebuilt each time the box has shrunk by about 0.25 %
+
+
+def loose_cluster(rng, n=5, gap=0.009, cells=3):
+    """``n`` grains at rest (slow drift, fast spins), each a gap of gap R to 2 gap R from a
+    random earlier one and farther from the others, centred on the corner of a box periodic
+    in x, y and z of ``cells`` × 2R: the shrinking box brings them into contact after about
+    200 steps at RATE, and their pairs cross the periodic boundaries along every axis."""
+    length = cells * 2 * R
+    x = np.zeros((n, 3))
+    count = 1
+    while count < n:
+        parent = rng.integers(count)
+        u = rng.normal(size=3)
+        trial = x[parent] + (2 + gap * (1 + rng.random())) * R * u / np.linalg.norm(u)
+        d = x[:count] - trial
+        d -= length * np.round(d / length)  # the minimum image
+        if np.all(np.linalg.norm(d, axis=1) > (2 + gap) * R):
+            x[count] = trial
+            count += 1
+    box = adem.Box(length, length, length, periodic=(True, True, True))
+    return adem.State(np.mod(x - x.mean(axis=0), length), R, box, velocities=0.01 * rng.normal(size=(n, 3)),
+                      angular_velocities=0.5 / R * rng.normal(size=(n, 3)), densities=SILICA.density)
+
+
+def test_a_cluster_in_a_shrinking_periodic_box_matches_the_cpu_backend_through_rebuilds():
+    state = loose_cluster(np.random.default_rng(1))
+    gpu, cpu = (make(state, skin=SHRINK_SKIN, strain_rate=[RATE] * 3) for make in (_gpu, _cpu))
+    for sim in (gpu, cpu):
+        sim.run(210)
+    # no grain has touched another nor moved a skin/4 from its mapped place: the box's
+    # shrinking alone (its scale factors) has asked for the rebuilds
+    assert gpu.observables()["contacts"] == 0 and gpu.rebuilds == cpu.rebuilds == 3
+    for sim in (gpu, cpu):
+        sim.run(90)
+    assert cpu.observables()["contacts"] > 0 and cpu.observables()["work_box"] > 0
+    assert gpu.rebuilds == cpu.rebuilds
+    assert_same_run(gpu, cpu)
+    assert gpu.state.box.lx == pytest.approx(state.box.lx * np.exp(300 * RATE * DT), rel=1e-12)
+    for sim in (gpu, cpu):  # and expanding, from a rate set between runs
+        sim.set_strain_rate([-RATE, 0.0, 0.5 * RATE])
+        sim.run(50)
+    assert_same_run(gpu, cpu)
+
+
+def test_an_ensemble_of_boxes_deforming_at_different_rates_matches_the_cpu_backend():
+    rates = ([RATE] * 3, [1.2 * RATE, 0.4 * RATE, 0.8 * RATE])
+    states = [loose_cluster(np.random.default_rng(seed)) for seed in (1, 2)]
+    gpus = [_gpu(s, skin=SHRINK_SKIN, strain_rate=r) for s, r in zip(states, rates)]
+    adem.Ensemble(gpus).run(300)
+    for gpu, state, r in zip(gpus, states, rates):
+        cpu = _cpu(state, skin=SHRINK_SKIN, strain_rate=r)
+        cpu.run(300)
+        assert cpu.observables()["contacts"] > 0
+        assert_same_run(gpu, cpu)
+    assert gpus[0].state.box.lx != gpus[1].state.box.lx
+
+
+def test_checkpoint_of_a_deforming_box_cpu_to_cuda_to_cpu_continues_the_trajectory(tmp_path):
+    state = loose_cluster(np.random.default_rng(1))
+    options = dict(skin=SHRINK_SKIN, strain_rate=[RATE] * 3)
+    straight = _cpu(state, **options)
+    straight.run(400)
+    first = _cpu(state, **options)
+    first.run(150)
+    first.save(tmp_path / "cpu.h5")
+    second = adem.Simulation.load(tmp_path / "cpu.h5", backend="cuda")
+    assert second.backend == "cuda" and np.array_equal(second.strain_rate, [RATE] * 3)
+    second.run(150)  # through a rebuild and into contact
+    assert second.observables()["contacts"] > 0
+    second.save(tmp_path / "gpu.h5")
+    third = adem.Simulation.load(tmp_path / "gpu.h5", backend="cpu", threads=1)
+    third.run(100)
+    assert third.rebuilds == straight.rebuilds
+    assert_same_run(third, straight)
