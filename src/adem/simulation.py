@@ -71,7 +71,7 @@ class Simulation:
         sees u_j − u_i + ε̇ ⊙ r_ij (the homogeneous-deformation scheme: the grains' inertia
         against the flow's change, of order ε̇ u, is left out, as SLLOD does for shear).
         ``observables()["work_box"]`` is the work the deformation has done; ``state.box``
-        holds the lengths now.  CPU backend only, so far.
+        holds the lengths now.  Both backends.
     rebuild_every_step : rebuild the neighbour list at every step (for checks).
     check_time_step : refuse a dt that cannot resolve a bond's oscillation (Δt ω > 0.5).
 
