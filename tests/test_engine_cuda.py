@@ -279,17 +279,39 @@ def test_a_cluster_in_a_shrinking_periodic_box_matches_the_cpu_backend_through_r
     assert_same_run(gpu, cpu)
 
 
+def test_a_pair_across_the_boundary_of_a_shrinking_box_keeps_newtons_third_law_bitwise():
+    """Both grains' sides evaluate the pair with the streaming velocity e ⊙ r_ij: exact
+    mirrors, so the forces are opposite to the last bit (and as on the CPU)."""
+    length = 6 * R
+    x = np.array([[length - 1.002 * R, 2 * R, 3 * R], [1.002 * R, 2.1 * R, 2.9 * R]])
+    state = adem.State(x, R, adem.Box(length, length, length, periodic=(True, True, True)),
+                       velocities=[[0.4, 0.1, 0.0], [-0.4, 0.0, 0.1]], densities=SILICA.density)
+    gpu, cpu = (make(state, skin=SHRINK_SKIN, strain_rate=[RATE, 0.5 * RATE, 0.7 * RATE]) for make in (_gpu, _cpu))
+    gpu.run(90)
+    cpu.run(150)
+    assert gpu.observables()["contacts"] == 1
+    opposite = []
+    for _ in range(30):  # a round-off apart, they would differ at about one step in four
+        gpu.run(2)
+        opposite.append(np.array_equal(gpu.forces[0], -gpu.forces[1]))
+    assert all(opposite) and np.abs(gpu.forces).max() > 0 and cpu.observables()["contacts"] == 1
+    assert_same_run(gpu, cpu)
+
+
 def test_an_ensemble_of_boxes_deforming_at_different_rates_matches_the_cpu_backend():
-    rates = ([RATE] * 3, [1.2 * RATE, 0.4 * RATE, 0.8 * RATE])
-    states = [loose_cluster(np.random.default_rng(seed)) for seed in (1, 2)]
+    """Each member keeps its own box and rates, through the repacking when the first one
+    is done (its rates travel with the engine's checkpoint)."""
+    rates = ([1.2 * RATE, 0.4 * RATE, 0.8 * RATE], [RATE] * 3)
+    states = [loose_cluster(np.random.default_rng(seed)) for seed in (2, 1)]
+    steps = (250, 300)
     gpus = [_gpu(s, skin=SHRINK_SKIN, strain_rate=r) for s, r in zip(states, rates)]
-    adem.Ensemble(gpus).run(300)
-    for gpu, state, r in zip(gpus, states, rates):
+    adem.Ensemble(gpus).run(max_steps=list(steps))
+    for gpu, state, r, n in zip(gpus, states, rates, steps):
         cpu = _cpu(state, skin=SHRINK_SKIN, strain_rate=r)
-        cpu.run(300)
-        assert cpu.observables()["contacts"] > 0
+        cpu.run(n)
+        assert gpu.step == n and cpu.observables()["contacts"] > 0
         assert_same_run(gpu, cpu)
-    assert gpus[0].state.box.lx != gpus[1].state.box.lx
+    assert np.array_equal(gpus[1].engine.checkpoint()[1]["strain_rate"], rates[1])
 
 
 def test_checkpoint_of_a_deforming_box_cpu_to_cuda_to_cpu_continues_the_trajectory(tmp_path):

@@ -386,7 +386,7 @@ class CudaEngine(Engine):
                                 self._load, self._load_new, self._part, self.max_overlap)
             else:
                 second = kind in ("finish", "final")
-                first = kind in ("start", "finish")
+                first = kind in self._DRIFTS
                 k.integrate[shape](q, self._gate, self._flags, n, self.dt, second, first, self._x, self._v,
                                    self._w, self._f, self._t, self._inv_m, self._inv_i, self._load,
                                    self._load_new, self._x_ref, self._body, frame, self._d_limit2, self._impulse)
