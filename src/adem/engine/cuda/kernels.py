@@ -7,8 +7,8 @@ registers and writes only its own rows, so the result needs no atomics and is bi
 reproducible on a given GPU.  The pair's other grain evaluates the same pair from its side;
 with the separation taken from the lower index (``_separation``) the two evaluations are
 exact mirrors (IEEE rounding is symmetric in sign), so Newton's third law holds bitwise.
-Quantities of a pair (energies, dissipated power, contact count) are counted on the
-side of its lower index.
+Quantities of a pair (energies, dissipated power, the deforming box's power, contact
+count) are counted on the side of its lower index.
 
 Arrays are structure-of-arrays: x[k, i] (k = 0, 1, 2), neighbour tables nbr[slot, i].
 Grains of all bodies are concatenated; ``body[i]`` names grain i's body, whose box is
@@ -20,8 +20,9 @@ before the list may miss a pair.  The host steps the box (engine.py: L and S tim
 exp(e dt) a step, as the CPU's ``_deform``) and hands each kernel the frame of its step.
 A deforming box maps positions affinely: the drift is x ← x exp(e dt) + v dt (v the
 peculiar velocity), and the contact law sees the relative velocity u_j − u_i + e ⊙ r_ij.
-The streaming term goes to the velocity of the pair's higher index on both sides (``_streaming``),
-so the two evaluations stay exact mirrors; with e = 0 every factor is 1.0 and nothing is added.
+Both sides add that streaming term to the velocity of the pair's higher index
+(``_streaming``), so the two evaluations stay exact mirrors; with e = 0 every factor is
+1.0 and nothing is added: the arithmetic is that of a fixed box.
 
 Grains with inv_m = 0 (immobile) keep their velocity: prescribed motion, a wall at rest or
 a piston.  Before each drift such a grain adds its force times dt to its ``impulse``.
