@@ -182,16 +182,22 @@ def test_a_body_file_at_or_above_the_target_or_in_the_wrong_box_is_refused_namin
         compression.build_simulation(config(aggregate={"file": dense}))
     with pytest.raises(ConfigError, match=r"aggregate.file .* periodic in x, y and z"):
         compression.build_simulation(config("isotropic", aggregate={"file": dense}, target_filling=0.3))
+    cube = str(tmp_path / "cube.h5")
+    save_body(porous_cuboid(12, 12, 0.15, seed=1, periodic_z=True), cube)
+    with pytest.raises(ConfigError, match=r"aggregate.file .* open in z"):
+        compression.build_simulation(config(aggregate={"file": cube}))
 
 
 # ----------------------------------------------------------------------------- a run folder
-TINY = dump_toml(config("isotropic", check_rate=True, run={"frame_every": 10000, "checkpoint_every": 15000}))
-"""The tiny isotropic compression with the half-rate check, as a configuration file."""
+FOLDER = {"frame_every": 10000, "checkpoint_every": 15000}
+TINY = {"isotropic": dump_toml(config("isotropic", check_rate=True, run=FOLDER)),
+        "uniaxial": dump_toml(config("uniaxial", run=FOLDER))}
+"""The tiny compressions as configuration files: the isotropic one with the half-rate check."""
 
 
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    (tmp := tmp_path_factory.mktemp("compression")).joinpath("tiny.toml").write_text(TINY)
+@pytest.fixture(scope="module", params=list(TINY))
+def finished(tmp_path_factory, request):
+    (tmp := tmp_path_factory.mktemp("compression")).joinpath("tiny.toml").write_text(TINY[request.param])
     return str(tmp / "run"), runs.start_run(str(tmp / "tiny.toml"), str(tmp / "run"), progress=False)
 
 
@@ -203,8 +209,11 @@ def test_compression_run_folder_holds_every_result(finished):
     assert keys <= set(on_disk) and set(on_disk) == set(results)
     assert on_disk["target_reached"] is True and on_disk["energy"]["budget_error"] < 1e-3
     qs = on_disk["quasi_static"]
-    assert qs["rate"] == 5e4 and qs["max_relative_difference"] >= 0 and qs["reason"] is None
-    assert qs["phi_range"][0] < qs["phi_range"][1] <= 0.2 + 1e-3 and len(qs["filling"]) == len(qs["pressure"])
+    if on_disk["mode"] == "isotropic":
+        assert qs["rate"] == 5e4 and qs["max_relative_difference"] >= 0 and qs["reason"] is None
+        assert qs["phi_range"][0] < qs["phi_range"][1] <= 0.2 + 1e-3 and len(qs["filling"]) == len(qs["pressure"])
+    else:
+        assert qs is None and on_disk["energy"]["work_piston"] > 0
     for plot in ("pressure", "coordination", "dissipation"):
         assert os.path.getsize(os.path.join(run_dir, "plots", f"{plot}.png")) > 1000
     assert adem.Simulation.load(os.path.join(run_dir, "final.h5")).step == on_disk["steps"]
@@ -224,6 +233,7 @@ def test_compression_run_analyses_again_and_resumes_after_a_kill(finished, tmp_p
     a, b = (adem.Simulation.load(os.path.join(d, "final.h5")) for d in (run_dir, killed))
     assert np.array_equal(a.state.positions, b.state.positions) and np.array_equal(a.state.velocities, b.state.velocities)
     assert a.state.box == b.state.box and np.array_equal(a.strain_rate, b.strain_rate)
+    assert a.group_work(a.state.immobile) == b.group_work(b.state.immobile)     # the piston's work too
 
 
 # ----------------------------------------------------------------------------- studies
@@ -242,7 +252,7 @@ def test_a_compression_study_overlays_the_curves_and_tabulates_the_fits(tmp_path
     pytest.importorskip("dask.distributed")
     from adem.experiments import study
 
-    (tmp_path / "base.toml").write_text(TINY.replace("check_rate = true", "check_rate = false", 1))
+    (tmp_path / "base.toml").write_text(TINY["isotropic"].replace("check_rate = true", "check_rate = false", 1))
     (tmp_path / "study.toml").write_text(STUDY)
     s = study.load_study(str(tmp_path / "study.toml"))
     names = ["main-rate200000.00", "main-rate100000.00", "gamma-gamma0.02-phi0.16"]
@@ -263,7 +273,7 @@ def test_a_compression_study_overlays_the_curves_and_tabulates_the_fits(tmp_path
 def test_a_compression_study_refuses_the_impact_axes(tmp_path):
     from adem.experiments import study
 
-    (tmp_path / "base.toml").write_text(TINY)
+    (tmp_path / "base.toml").write_text(TINY["uniaxial"])
     for axis, message in (("velocity = [0.1]", "unknown axis key 'velocity'"),
                           ('"impact.gap" = [1.0]', "belongs to scenario.kind = 'impact'")):
         (tmp_path / f"{axis[:3]}.toml").write_text(f'[study]\nbase = "base.toml"\n{axis}\n')

@@ -145,6 +145,9 @@ def volume(state: State, mode: str) -> float:
 
 
 def _uniaxial(config: dict, body: State) -> Simulation:
+    if body.box.periodic != (True, True, False):
+        raise ConfigError(f"aggregate.file {config['aggregate']['file']!r}: compression.mode = 'uniaxial' needs a "
+                          f"slab periodic in x and y and open in z (adem.build.porous_cuboid)")
     material = material_from_config(config)
     comp = config["compression"]
     radius = float(body.radii.max())
@@ -153,7 +156,8 @@ def _uniaxial(config: dict, body: State) -> Simulation:
     top = float(np.max(positions[:, 2] + body.radii))
     body = State(positions, body.radii, body.box, densities=body.densities, ids=body.ids)
     floor = grain_wall(body.box, comp["wall_lattice"], material=material)
-    piston = grain_wall(body.box, comp["wall_lattice"], material=material, z_top=top + comp["gap"] * radius + 2 * radius)
+    bottom = top + comp["gap"] * radius                                          # the piston grains' bottoms
+    piston = grain_wall(body.box, comp["wall_lattice"], material=material, z_top=bottom + 2 * material.radius)
     piston.velocities[:, 2] = -comp["piston_velocity"]
     return simulation(body, config, wall=State.concatenate([floor, piston]))
 
