@@ -231,6 +231,10 @@ def test_a_cluster_squeezed_by_a_piston_of_prescribed_grains_matches_the_cpu_bac
     assert np.array_equal(gpu.state.velocities[piston], state.velocities[piston])
     assert np.all(gpu.state.angular_velocities[piston] == 0.0)
     assert np.array_equal(gpu.state.positions[floor], state.positions[floor])
+    for sim in (gpu, cpu):  # a change the engines take up with a fresh list: the impulses stay
+        sim.state.velocities[sim.state.mobile] *= 0.5
+        sim.run(20)
+    assert_same_run(gpu, cpu)
 
 
 RATE = -5e5  # 1/s: the box shrinks by 2.5e-5 a step

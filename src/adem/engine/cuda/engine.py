@@ -131,6 +131,10 @@ class CudaEngine(Engine):
         self._version = 0
         self._reduced = None
         self._hosted = None
+        # the per-grain accumulators (kernels.py) and the impulses of the prescribed grains
+        # [N s], kept when take_up uploads a changed state
+        self._part = cuda.to_device(np.zeros((k.N_PART, self.n)))
+        self._impulse = cuda.to_device(np.zeros((3, self.n)))
         self._upload([m[:4] for m in members])
         if all(m[5] is None for m in members):
             self._rebuild(close=False)
@@ -202,8 +206,6 @@ class CudaEngine(Engine):
         # the kinetic energies count the mobile grains only (a prescribed grain's is given)
         self._masses = dev(np.where(immobile, 0.0, masses))
         self._inertia = dev(np.where(immobile, 0.0, inertia))
-        self._part = cuda.to_device(np.zeros((k.N_PART, self.n)))
-        self._impulse = cuda.to_device(np.zeros((3, self.n)))  # of the prescribed grains [N s]
         self._changed()
 
     def _changed(self) -> None:
@@ -242,9 +244,7 @@ class CudaEngine(Engine):
         if len(self.bodies) > 1:
             raise ValueError("an ensemble member's state was changed between runs; change it before the "
                              "ensemble is made")
-        impulse = self._impulse.copy_to_host()
         self._upload([(state, forces, torques, external_force)])
-        self._impulse = cuda.to_device(impulse)
         self._rebuild(close=False)
         self._start_loads()
         return True
