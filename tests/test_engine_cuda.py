@@ -187,14 +187,6 @@ def test_run_configuration_with_backend_cuda_and_no_gpu_fails_naming_the_key(tmp
 
 
 # ---------------------------------------------------------------------- prescribed motion, a deforming box
-def _cpu(state, **kw):
-    return adem.Simulation(state.copy(), dt=DT, threads=1, **kw)
-
-
-def _gpu(state, **kw):
-    return adem.Simulation(state.copy(), dt=DT, backend="cuda", **kw)
-
-
 def squeezed_cluster(rng, speed=1.0, gap=0.005):
     """A 4-grain tree aggregate bonded (at δ_eq) by its lowest grain to a floor of three
     immobile grains at rest, under a piston of three immobile grains moving down at
@@ -216,7 +208,7 @@ def squeezed_cluster(rng, speed=1.0, gap=0.005):
 
 def test_a_cluster_squeezed_by_a_piston_of_prescribed_grains_matches_the_cpu_backend():
     state, floor, piston = squeezed_cluster(np.random.default_rng(11))
-    gpu, cpu = _gpu(state), _cpu(state)
+    gpu, cpu = _pair("cuda", state), _pair("cpu", state)
     gpu.run(300)
     cpu.run(300)
     assert_same_run(gpu, cpu)
@@ -265,11 +257,12 @@ def loose_cluster(rng, n=5, gap=0.009, cells=3):
 
 def test_a_cluster_in_a_shrinking_periodic_box_matches_the_cpu_backend_through_rebuilds():
     state = loose_cluster(np.random.default_rng(1))
-    gpu, cpu = (make(state, skin=SHRINK_SKIN, strain_rate=[RATE] * 3) for make in (_gpu, _cpu))
+    gpu, cpu = (_pair(backend, state, skin=SHRINK_SKIN, strain_rate=[RATE] * 3) for backend in ("cuda", "cpu"))
     for sim in (gpu, cpu):
         sim.run(210)
     # no grain has touched another nor moved a skin/4 from its mapped place: the box's
     # shrinking alone (its scale factors) has asked for the rebuilds
+    assert np.linalg.norm(state.velocities, axis=1).max() * 210 * DT < 0.5 * SHRINK_SKIN / 4
     assert gpu.observables()["contacts"] == 0 and gpu.rebuilds == cpu.rebuilds == 3
     for sim in (gpu, cpu):
         sim.run(90)
@@ -290,7 +283,8 @@ def test_a_pair_across_the_boundary_of_a_shrinking_box_keeps_newtons_third_law_b
     x = np.array([[length - 1.002 * R, 2 * R, 3 * R], [1.002 * R, 2.1 * R, 2.9 * R]])
     state = adem.State(x, R, adem.Box(length, length, length, periodic=(True, True, True)),
                        velocities=[[0.4, 0.1, 0.0], [-0.4, 0.0, 0.1]], densities=SILICA.density)
-    gpu, cpu = (make(state, skin=SHRINK_SKIN, strain_rate=[RATE, 0.5 * RATE, 0.7 * RATE]) for make in (_gpu, _cpu))
+    gpu, cpu = (_pair(backend, state, skin=SHRINK_SKIN, strain_rate=[RATE, 0.5 * RATE, 0.7 * RATE])
+                for backend in ("cuda", "cpu"))
     gpu.run(90)
     cpu.run(150)
     assert gpu.observables()["contacts"] == 1
@@ -308,10 +302,10 @@ def test_an_ensemble_of_boxes_deforming_at_different_rates_matches_the_cpu_backe
     rates = ([1.2 * RATE, 0.4 * RATE, 0.8 * RATE], [RATE] * 3)
     states = [loose_cluster(np.random.default_rng(seed)) for seed in (2, 1)]
     steps = (250, 300)
-    gpus = [_gpu(s, skin=SHRINK_SKIN, strain_rate=r) for s, r in zip(states, rates)]
+    gpus = [_pair("cuda", s, skin=SHRINK_SKIN, strain_rate=r) for s, r in zip(states, rates)]
     adem.Ensemble(gpus).run(max_steps=list(steps))
     for gpu, state, r, n in zip(gpus, states, rates, steps):
-        cpu = _cpu(state, skin=SHRINK_SKIN, strain_rate=r)
+        cpu = _pair("cpu", state, skin=SHRINK_SKIN, strain_rate=r)
         cpu.run(n)
         assert gpu.step == n and cpu.observables()["contacts"] > 0
         assert_same_run(gpu, cpu)
@@ -321,9 +315,9 @@ def test_an_ensemble_of_boxes_deforming_at_different_rates_matches_the_cpu_backe
 def test_checkpoint_of_a_deforming_box_cpu_to_cuda_to_cpu_continues_the_trajectory(tmp_path):
     state = loose_cluster(np.random.default_rng(1))
     options = dict(skin=SHRINK_SKIN, strain_rate=[RATE] * 3)
-    straight = _cpu(state, **options)
+    straight = _pair("cpu", state, **options)
     straight.run(400)
-    first = _cpu(state, **options)
+    first = _pair("cpu", state, **options)
     first.run(150)
     first.save(tmp_path / "cpu.h5")
     second = adem.Simulation.load(tmp_path / "cpu.h5", backend="cuda")
