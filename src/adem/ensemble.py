@@ -199,7 +199,7 @@ class _Member(base.Engine):
         return self._shared.impulses(self._body)
 
     def set_strain_rate(self, rates) -> None:
-        self._shared.set_strain_rate(rates)
+        self._shared.set_strain_rate(rates, self._body)
 
     def box(self):
         return self._shared.box(self._body)

@@ -1,5 +1,6 @@
 """Scalar geometry shared by the backends' neighbour lists (compiled by each: Numba CPU
 and numba-cuda device functions, or run on the host)."""
+import dataclasses
 import math
 
 import numpy as np
@@ -80,3 +81,9 @@ def shifts_in_lengths(shifts, length: float) -> np.ndarray:
     """A checkpoint's pair shifts [m] in units of a periodic length (int8; 0 along an open axis)."""
     shifts = np.asarray(shifts, dtype=np.float64)
     return (np.rint(shifts / length) if length > 0 else np.zeros_like(shifts)).astype(np.int8)
+
+
+def box_with_lengths(box, lengths):
+    """``box`` (adem.Box) with the periodic lengths (3,) [m] of a deformed box."""
+    return dataclasses.replace(box, **{name: float(length) for name, length, periodic
+                                       in zip(("lx", "ly", "lz"), lengths, box.periodic) if periodic})

@@ -2,7 +2,6 @@
 their pair list, work chunks, halos and pair memory (everything Simulation must not see)."""
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import time
@@ -13,7 +12,7 @@ import numpy as np
 from ...model import contact
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, Engine, saved_accumulators
-from ..geometry import check_box, shifts_in_lengths
+from ..geometry import box_with_lengths, check_box, shifts_in_lengths
 from . import kernels, neighbors, reorder
 
 # A second thread pays from about 1000 grains on: at 1042 grains 40 against 53 ns per
@@ -169,20 +168,10 @@ class CpuEngine(Engine):
 
     # ------------------------------------------------------------------ the box
     def box(self):
-        lengths = {name: float(length) for name, length, p in zip(("lx", "ly", "lz"), self._lengths, self._periodic)
-                   if p}
-        return dataclasses.replace(self._box, **lengths)
+        return box_with_lengths(self._box, self._lengths)
 
     def set_strain_rate(self, rates) -> None:
-        rates = np.asarray(rates, dtype=np.float64)
-        self._frame[kernels.RATES:kernels.RATES + 3] = rates
-        self._frame[kernels.FACTORS:kernels.FACTORS + 3] = np.exp(rates * self.dt)
-        # While it deforms, a grain may move skin/4 from its mapped place (half_skin below)
-        # and the box shrink until (1 − S)(2 R_max + skin) = skin/2 before the list is rebuilt:
-        # a pair's distance then has changed by at most the skin.
-        deforming = bool(np.any(rates != 0.0))
-        self._frame[kernels.REBUILD_SCALE] = 1.0 - 0.5 * self.skin / (2.0 * self._rmax + self.skin) if deforming else 0.0
-        self._half_skin = 0.25 * self.skin if deforming else 0.5 * self.skin
+        self._half_skin = kernels.set_rates(self._frame, rates, self.dt, self.skin, self._rmax)
 
     def impulses(self) -> np.ndarray:
         out = np.empty_like(self._g.impulse)

@@ -116,6 +116,20 @@ def new_frame(lengths, rates, dt: float, rebuild_scale: float) -> np.ndarray:
     return frame
 
 
+def set_rates(frame: np.ndarray, rates, dt: float, skin: float, r_max: float) -> float:
+    """Make a box ``frame`` deform at ``rates`` (3,) [1/s] from now on; returns the largest
+    distance [m] a grain may move from its mapped place before the list is rebuilt.  While
+    the box deforms that is skin/4, and the list is also rebuilt once the box has shrunk
+    until (1 − S)(2 R_max + skin) = skin/2: a pair's distance then has changed by at most the
+    skin.  Fixed: skin/2, as ever."""
+    rates = np.asarray(rates, dtype=np.float64)
+    deforming = bool(np.any(rates != 0.0))
+    frame[RATES:RATES + 3] = rates
+    frame[FACTORS:FACTORS + 3] = np.exp(rates * dt)
+    frame[REBUILD_SCALE] = 1.0 - 0.5 * skin / (2.0 * r_max + skin) if deforming else 0.0
+    return (0.25 if deforming else 0.5) * skin
+
+
 @njit(cache=True)
 def _deform(frame):
     """One step of the box: L and S times exp(e dt).  Returns True once the smallest S is

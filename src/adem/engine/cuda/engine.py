@@ -17,7 +17,6 @@ each kernel reads the frame of its own step.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -26,8 +25,8 @@ from numba import cuda
 from ...model import contact
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, WORK_BOX, Engine, saved_accumulators
-from ..cpu.kernels import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES, new_frame
-from ..geometry import check_box, grid_shape, shifts_in_lengths
+from ..cpu.kernels import FACTORS, LENGTHS, RATES, SCALES, new_frame, set_rates
+from ..geometry import box_with_lengths, check_box, grid_shape, shifts_in_lengths
 from . import kernels as k
 
 BATCH = 64          # steps launched before the host reads the status flags
@@ -152,26 +151,17 @@ class CudaEngine(Engine):
 
     def set_strain_rate(self, rates, body: int = 0) -> None:
         """Deform body ``body``'s box from now on at the strain rates (3,) [1/s] (as the cpu
-        engine: while it deforms, a grain may move skin/4 from its mapped place, and the list
-        is rebuilt once the box has shrunk by (skin/2) / (2 R_max + skin))."""
-        rates = np.asarray(rates, dtype=np.float64)
-        deforming = bool(np.any(rates != 0.0))
-        rebuild_scale = 1.0 - 0.5 * self.skin / (2.0 * self.bodies[body].r_max + self.skin) if deforming else 0.0
-        row = self._frame[body]
-        row[RATES:RATES + 3] = rates
-        row[FACTORS:FACTORS + 3] = np.exp(rates * self.dt)
-        row[REBUILD_SCALE] = rebuild_scale
+        engine, adem.engine.cpu.kernels.set_rates)."""
+        half_skin = set_rates(self._frame[body], rates, self.dt, self.skin, self.bodies[body].r_max)
         if not self.rebuild_every_step:
-            self._limit2[body] = ((0.25 if deforming else 0.5) * self.skin) ** 2
+            self._limit2[body] = half_skin ** 2
         self._put_frame()
 
     def _deforming(self) -> bool:
         return bool(np.any(self._frame[:, RATES:RATES + 3] != 0.0))
 
     def box(self, body: int = 0):
-        lengths = {name: float(length) for name, length, p in
-                   zip(("lx", "ly", "lz"), self._lengths[body], self.bodies[body].box.periodic) if p}
-        return dataclasses.replace(self.bodies[body].box, **lengths)
+        return box_with_lengths(self.bodies[body].box, self._lengths[body])
 
     def impulses(self, body: int = 0) -> np.ndarray:
         a, z = self._member(body)
