@@ -104,3 +104,15 @@ def test_members_that_are_done_leave_and_the_rest_run_as_alone(backend):
     assert most == 300 and [m.step for m in together] == [150, 300, 200]
     for a, b in zip(together, alone):
         _assert_close(a, b, 0 if backend == "cpu" else 1e-12)
+
+
+def test_a_packed_member_changes_its_own_box_rates_only():
+    pytest.importorskip("numba_cuda")
+    box = adem.Box(PAIR_BOX.lx, PAIR_BOX.ly, PAIR_BOX.lx, periodic=(True, True, True))
+    sims = [adem.Simulation(adem.State(colliding_pair(0.5).positions + [0.0, 0.0, 2 * R], R, box,
+                                       densities=SILICA.density), dt=DT, backend="cuda") for _ in range(2)]
+    adem.Ensemble(sims)
+    sims[1].set_strain_rate((-1e4, 0.0, 2e4))
+    assert np.array_equal(sims[1].strain_rate, (-1e4, 0.0, 2e4))
+    shared = sims[0].engine._shared
+    assert np.all(shared._frame[0, 3:6] == 0.0) and np.array_equal(shared._frame[1, 3:6], (-1e4, 0.0, 2e4))
