@@ -86,7 +86,8 @@ def main(argv=None) -> int:
     for name in ("impact_before", "collision", "impact_after"):
         r = rows[name]
         print(f"{name:<28}{r['grains']:>8}{r['steps']:>10}{r['seconds']:>10.1f}{r['grain_steps_per_s']:>16.3e}")
-    print(f"collision: {collision['outcome']} (final: {collision['outcome_final']}) after "
+    print(f"collision: {collision['outcome']} (stopped on its condition: "
+          f"{collision['stopped_on_its_condition']}) after "
           f"{collision['simulated_time'] * 1e6:.2f} µs, {collision['n_fragments']} fragments; "
           f"grain-steps/s against the impact's mean: {rows['collision_over_impact']:.2f}")
     return 0
