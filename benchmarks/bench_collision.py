@@ -9,7 +9,9 @@ memory through the collision scenario (``adem.experiments.runs.simulate``) until
 condition (fragments unchanged for one crossing time; examples/collision-quick.toml has
 the keys) or ``--max-time``.  Before and after it, the reference slab of bench_throughput.py
 (3e4 grains, periodic x, y) runs ``--impact-steps`` steps on the same threads: the two
-impact rates bracket the machine's load during the collision.  Prints a table and writes
+impact rates bracket the machine's load during the collision.  Then the two bodies at
+t = 0 run alternately in their open box and in a periodic one (boundary_rates): the cost of
+the open boundaries alone (``--only-boundaries``: that alone).  Prints a table and writes
 ``collision.json``.  Timings are for this machine as it was; compare ratios from one run.
 """
 from __future__ import annotations
@@ -50,6 +52,35 @@ def impact_rate(state, threads: int, steps: int) -> dict:
     return {"grains": len(sim.state), "steps": steps, "seconds": wall, "grain_steps_per_s": len(sim.state) * steps / wall}
 
 
+def boundary_rates(config: dict, threads: int, steps: int, rounds: int = 3) -> dict:
+    """The cost of open boundaries alone: the collision's two bodies at t = 0 (before they
+    touch) in their fully open box and, the same grains, in a box periodic in x, y and z
+    that clears them by 8 R, run ``steps`` steps each, the two alternated ``rounds`` times
+    (best of each).  Same grains, same pairs: only the boundary handling differs."""
+    from adem.experiments import collision
+
+    open_state = collision.build_simulation(config).state
+    x = open_state.positions
+    margin = 8.0 * float(open_state.radii.max())
+    low = x.min(axis=0) - margin
+    lengths = x.max(axis=0) + margin - low
+    periodic = adem.State(x - low, open_state.radii, adem.Box(*lengths, periodic=(True, True, True)),
+                          velocities=open_state.velocities, densities=open_state.densities)
+    sims = {name: adem.Simulation(state.copy(), dt=config["run"]["dt"], threads=threads)
+            for name, state in (("open", open_state), ("periodic", periodic))}
+    best = {name: float("inf") for name in sims}
+    for sim in sims.values():
+        sim.run(100)
+    for _ in range(rounds):
+        for name, sim in sims.items():
+            t0 = time.perf_counter()
+            sim.run(steps, check_every=10 * steps)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    rates = {name: len(sims[name].state) * steps / best[name] for name in sims}
+    return {"grains": len(open_state), "steps": steps, "rounds": rounds, "seconds": best,
+            "grain_steps_per_s": rates, "open_over_periodic": rates["open"] / rates["periodic"]}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--threads", type=int, default=2)
@@ -58,14 +89,25 @@ def main(argv=None) -> int:
     p.add_argument("--impact-parameter", type=float, default=0.5)
     p.add_argument("--max-time", type=float, default=1e-4, help="s, a cap")
     p.add_argument("--impact-steps", type=int, default=2000)
+    p.add_argument("--boundary-steps", type=int, default=1000,
+                   help="steps of each run of the open-against-periodic comparison (0: skip it)")
     p.add_argument("--out", default="results/collision")
+    p.add_argument("--only-boundaries", action="store_true", help="the open-against-periodic comparison alone")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    config = collision_config(args.radius, args.velocity, args.impact_parameter, args.threads, args.max_time)
+    if args.only_boundaries:
+        rows = {"boundaries": boundary_rates(config, args.threads, args.boundary_steps), "threads": args.threads,
+                "command": " ".join([sys.executable] + sys.argv)}
+        (out / "boundaries.json").write_text(json.dumps(rows, indent=2))
+        b = rows["boundaries"]
+        print(f"{b['grains']} grains, open / periodic box: {b['open_over_periodic']:.3f} "
+              f"({b['grain_steps_per_s']['open']:.3e} / {b['grain_steps_per_s']['periodic']:.3e} grain-steps/s)")
+        return 0
     slab, _ = build_slab()
     log(f"wall impact, {len(slab)} grains, {args.threads} threads (before)")
     before = impact_rate(slab, args.threads, args.impact_steps)
-    config = collision_config(args.radius, args.velocity, args.impact_parameter, args.threads, args.max_time)
     log(f"collision of two spheres of {args.radius:g} R at {args.velocity:g} m/s, B = {args.impact_parameter:g}")
     t0 = time.perf_counter()
     sim, series, results = runs.simulate(config)
@@ -77,7 +119,11 @@ def main(argv=None) -> int:
                  "budget_error": results.get("energy", {}).get("budget_error")}
     log(f"wall impact, {len(slab)} grains, {args.threads} threads (after)")
     after = impact_rate(slab, args.threads, args.impact_steps)
-    rows = {"impact_before": before, "collision": collision, "impact_after": after,
+    boundaries = None
+    if args.boundary_steps > 0:
+        log("the two bodies at t = 0: open box against periodic box, alternated")
+        boundaries = boundary_rates(config, args.threads, args.boundary_steps)
+    rows = {"impact_before": before, "collision": collision, "impact_after": after, "boundaries": boundaries,
             "collision_over_impact": collision["grain_steps_per_s"] / (0.5 * (before["grain_steps_per_s"]
                                                                              + after["grain_steps_per_s"])),
             "threads": args.threads, "command": " ".join([sys.executable] + sys.argv)}
@@ -86,6 +132,10 @@ def main(argv=None) -> int:
     for name in ("impact_before", "collision", "impact_after"):
         r = rows[name]
         print(f"{name:<28}{r['grains']:>8}{r['steps']:>10}{r['seconds']:>10.1f}{r['grain_steps_per_s']:>16.3e}")
+    if boundaries is not None:
+        print(f"same bodies, open / periodic box: {boundaries['open_over_periodic']:.3f} "
+              f"({boundaries['grain_steps_per_s']['open']:.3e} / {boundaries['grain_steps_per_s']['periodic']:.3e} "
+              f"grain-steps/s)")
     print(f"collision: {collision['outcome']} (stopped on its condition: "
           f"{collision['stopped_on_its_condition']}) after "
           f"{collision['simulated_time'] * 1e6:.2f} µs, {collision['n_fragments']} fragments; "
