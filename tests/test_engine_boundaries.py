@@ -51,17 +51,27 @@ def test_oblique_collision_in_an_open_box_is_the_one_in_a_periodic_box(backend):
     assert open_.observables()["dissipated"] == periodic.observables()["dissipated"] > 0
 
 
-def test_a_body_flying_apart_in_an_open_box_costs_bounded_cells():
-    """Grains far apart along all axes: the grid adapts its cells (about 2 per grain at most)."""
-    from adem.engine.cpu.neighbors import _grid
+def test_grains_flying_apart_in_an_open_box_keep_fine_cells_and_cost_only_their_own():
+    """Grains metres apart along all axes: the cells keep their size (2 R_max + skin), only
+    the occupied ones are kept (at most one per grain), and a body's pairs are the same
+    with far grains around it as without them."""
+    from adem.engine.cpu.neighbors import _bin, _grid, build_pairs
 
     rng = np.random.default_rng(1)
     x = rng.uniform(-1.0, 1.0, size=(500, 3))   # metres apart: far more than a cell each
-    counts, _, size = _grid(x, np.full(500, R), np.zeros(3), np.zeros(3, np.uint8), 0.1 * R)
-    assert np.prod(counts) <= 2 * 500 + 1 and np.all(size >= 2.1 * R)
+    open_axes = np.zeros(3, np.uint8), np.zeros(3)
+    counts, origin, size = _grid(x, np.full(500, R), open_axes[1], open_axes[0], 0.1 * R)
+    assert np.all(size < 2.1 * R * 1.001) and np.all(size >= 2.1 * R)
+    _, keys, start, _ = _bin(x, open_axes[1], open_axes[0], counts, origin, size)
+    assert 0 < len(keys) <= 500 and len(start) == len(keys) + 1
     sim = adem.Simulation(adem.State(x, R, OPEN), dt=DT, threads=1)
     sim.run(10)
     assert sim.observables()["contacts"] == 0
+    body = tree_aggregate(30, rng)
+    alone = build_pairs(body, np.full(30, R), np.zeros(30, bool), open_axes[1], open_axes[0], 0.1 * R)
+    with_far = build_pairs(np.concatenate([body, x]), np.full(530, R), np.zeros(530, bool), open_axes[1],
+                           open_axes[0], 0.1 * R)
+    assert {(i, j) for i, j in zip(*alone[:2])} == {(i, j) for i, j in zip(*with_far[:2])}
 
 
 @pytest.mark.parametrize("backend", ["cpu", "cuda"])

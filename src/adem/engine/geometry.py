@@ -30,12 +30,13 @@ def wrap_coordinate(c, length):
     return c, k
 
 
-def grid_shape(lengths, periodic, lo, hi, n, cell):
+def grid_shape(lengths, periodic, lo, hi, n, cell, cells_per_grain=2):
     """Cells of at least ``cell`` [m] for n grains: per axis (x, y, z) their count, origin
     and size [m] (NumPy arrays).  Along a periodic axis the cells tile [0, L) (size L / n_a;
     a coordinate c lies in cell int(c / L · n_a)); along an open one they cover [lo, hi]
-    (cell int((c − origin) / size)), their number bounded so that a body flying apart costs
-    at most about 2 cells per grain."""
+    (cell int((c − origin) / size)), their number bounded to about ``cells_per_grain``
+    cells per grain (a dense table of cells then costs at most that much memory and time
+    when a body flies apart; beyond it the cells grow)."""
     counts = np.ones(3, np.int64)
     origin = np.zeros(3)
     size = np.zeros(3)
@@ -50,7 +51,7 @@ def grid_shape(lengths, periodic, lo, hi, n, cell):
             origin[a] = lo[a]
             extent[a] = hi[a] - lo[a]
             counts[a] = max(1, int(extent[a] / cell))
-    limit = max(1, 2 * n // periodic_cells + 1)
+    limit = max(1, cells_per_grain * n // periodic_cells + 1)
     open_axes = 0
     open_cells = 1
     for a in range(3):

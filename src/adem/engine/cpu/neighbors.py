@@ -9,8 +9,12 @@ half the skin since the build.
 
 ``lengths`` (3,) holds the periodic lengths [m] and ``periodic`` (3,) uint8 the flags
 (adem.Box.lengths, .periodic).  Along a periodic axis the cells tile [0, L); along an open
-one they cover the grains' range, with their number bounded so that a body flying apart
-costs at most about 2 cells per grain.
+one they cover the grains' range at their full resolution however far grains have flown.
+Only the occupied cells are kept (sorted by their z-major index, found by bisection) once
+the grid has more than DENSE_CELLS_PER_GRAIN cells per grain; below that a dense table of
+every cell is indexed directly.  So a grain that flies off costs its own cell, and never
+coarser cells for everyone (a grid of bounded size did that: five grains 500 R from a
+2400-grain sphere made its build 5 times slower).
 """
 from __future__ import annotations
 
@@ -56,7 +60,11 @@ def _grid(x, radius, lengths, periodic, skin):
         if not periodic[a]:
             lo[a] = x[:, a].min()
             hi[a] = x[:, a].max()
-    return _grid_shape(lengths, periodic, lo, hi, x.shape[0], 2.0 * radius.max() + skin)
+    n = max(1, x.shape[0])
+    return _grid_shape(lengths, periodic, lo, hi, n, 2.0 * radius.max() + skin, max(2, 2 ** 62 // n))
+
+
+DENSE_CELLS_PER_GRAIN = 4
 
 
 @njit(cache=True, inline="always")
@@ -82,20 +90,52 @@ def _cells(x, lengths, periodic, counts, origin, size):
 
 @njit(cache=True)
 def _bin(x, lengths, periodic, counts, origin, size):
+    """(cell of every grain, the occupied cells' indices ``keys`` (ascending), their first
+    entries ``start`` in ``items`` (one more at the end), ``items`` the grains cell by cell,
+    ascending within each: deterministic).  A dense grid (at most DENSE_CELLS_PER_GRAIN
+    cells per grain) keeps every cell: keys is then empty and cell c starts at start[c]."""
     n = x.shape[0]
     cell = _cells(x, lengths, periodic, counts, origin, size)
     total = counts[0] * counts[1] * counts[2]
-    start = np.zeros(total + 1, np.int64)
-    for i in range(n):
-        start[cell[i] + 1] += 1
-    for c in range(total):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    items = np.empty(n, np.int64)
-    for i in range(n):  # ascending i within each cell: deterministic
-        items[fill[cell[i]]] = i
-        fill[cell[i]] += 1
-    return cell, start, items
+    if total <= DENSE_CELLS_PER_GRAIN * max(n, 1):
+        start = np.zeros(total + 1, np.int64)
+        for i in range(n):
+            start[cell[i] + 1] += 1
+        for c in range(total):
+            start[c + 1] += start[c]
+        fill = start[:-1].copy()
+        items = np.empty(n, np.int64)
+        for i in range(n):
+            items[fill[cell[i]]] = i
+            fill[cell[i]] += 1
+        return cell, np.empty(0, np.int64), start, items
+    items = np.argsort(cell, kind="mergesort")
+    occupied = 0
+    for k in range(n):
+        if k == 0 or cell[items[k]] != cell[items[k - 1]]:
+            occupied += 1
+    keys = np.empty(occupied, np.int64)
+    start = np.empty(occupied + 1, np.int64)
+    u = -1
+    for k in range(n):
+        if k == 0 or cell[items[k]] != cell[items[k - 1]]:
+            u += 1
+            keys[u] = cell[items[k]]
+            start[u] = k
+    start[occupied] = n
+    return cell, keys, start, items
+
+
+@njit(cache=True, inline="always")
+def _cell_entry(keys, cc):
+    """Where cell cc's grains start in _bin's ``start``: cc itself in a dense grid (empty
+    ``keys``), else its place among the occupied cells, or −1 if it holds none."""
+    if keys.shape[0] == 0:
+        return cc
+    u = np.searchsorted(keys, cc)
+    if u < keys.shape[0] and keys[u] == cc:
+        return u
+    return -1
 
 
 @njit(cache=True)
@@ -116,7 +156,7 @@ def _neighbour_cell(i, o, a, periodic, counts):
 
 
 @njit(cache=True)
-def _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, start, items, offx, offy, offz,
+def _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, keys, start, items, offx, offy, offz,
           out_j, out_sx, out_sy, out_sz, pos):
     """Count (pos < 0) or write (pos ≥ 0) the partners j > i of grain i; returns the count."""
     c = cell[i]
@@ -138,8 +178,10 @@ def _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, start, 
                 jy = _neighbour_cell(iy, oy, 1, periodic, counts)
                 if jy < 0:
                     continue
-                cc = (jz * ny + jy) * nx + jx
-                for k in range(start[cc], start[cc + 1]):
+                u = _cell_entry(keys, (jz * ny + jy) * nx + jx)
+                if u < 0:
+                    continue
+                for k in range(start[u], start[u + 1]):
                     j = items[k]
                     if j <= i or (immobile[i] and immobile[j]):
                         continue
@@ -178,7 +220,7 @@ def build_pairs(x, radius, immobile, lengths, periodic, skin):
     if n >= 2 ** 31:
         raise ValueError("the pair list holds int32 grain indices: at most 2^31 − 1 grains")
     counts, origin, size = _grid(x, radius, lengths, periodic, skin)
-    cell, start, items = _bin(x, lengths, periodic, counts, origin, size)
+    cell, keys, start, items = _bin(x, lengths, periodic, counts, origin, size)
     offx = _axis_offsets(counts[0], periodic[0])
     offy = _axis_offsets(counts[1], periodic[1])
     offz = _axis_offsets(counts[2], periodic[2])
@@ -187,8 +229,8 @@ def build_pairs(x, radius, immobile, lengths, periodic, skin):
     found = np.empty(n + 1, np.int64)
     found[0] = 0
     for i in prange(n):
-        found[i + 1] = _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, start, items, offx, offy,
-                             offz, dummy_i, dummy_s, dummy_s, dummy_s, -1)
+        found[i + 1] = _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, keys, start, items, offx,
+                             offy, offz, dummy_i, dummy_s, dummy_s, dummy_s, -1)
     for i in range(n):
         found[i + 1] += found[i]
     npairs = found[n]
@@ -198,7 +240,7 @@ def build_pairs(x, radius, immobile, lengths, periodic, skin):
     sz = np.empty(npairs, np.int8)
     pi = np.empty(npairs, np.int32)
     for i in prange(n):
-        _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, start, items, offx, offy, offz,
+        _scan(i, x, radius, immobile, lengths, periodic, skin, counts, cell, keys, start, items, offx, offy, offz,
               pj, sx, sy, sz, found[i])
         for k in range(found[i], found[i + 1]):
             pi[k] = i
