@@ -144,27 +144,34 @@ def _deform(frame):
 
 
 @njit(cache=True, inline="always")
-def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, frame, impulse):
+def _scales(frame):
+    """The drift's factors of a box ``frame`` as a tuple: exp(e dt) and S for x, y, z."""
+    return (frame[FACTORS], frame[FACTORS + 1], frame[FACTORS + 2], frame[SCALES], frame[SCALES + 1],
+            frame[SCALES + 2])
+
+
+@njit(cache=True, inline="always")
+def _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, scales, impulse):
     """First half kick and drift of grain i (np.uint64), then f, t reset for the next force
     accumulation (to f_ext, or to zero without ``has_ext``, which spares reading f_ext);
     returns 1 if it has moved more than √limit2 since the list was built (relative to its
-    place there mapped with the box, x_ref · S), else 0.  An immobile grain (inv_m = 0)
-    keeps its velocity, and adds the force of the last evaluation times dt to its
-    ``impulse`` (the work of a prescribed grain is v · impulse)."""
+    place there mapped with the box, x_ref · S; ``scales``: _scales of the box), else 0.
+    An immobile grain (inv_m = 0) keeps its velocity, and adds the force of the last
+    evaluation times dt to its ``impulse`` (the work of a prescribed grain is −v · impulse)."""
     hdt = 0.5 * dt
     im = inv_m[i] * hdt
     ii = inv_i[i] * hdt
     d2 = 0.0
     three = np.uint64(3)
-    fixed = inv_m[i] == 0.0
+    if inv_m[i] == 0.0:
+        for k in range(three):
+            impulse[three * i + k] += f[three * i + k] * dt
     for k in range(three):
         a = three * i + k
-        if fixed:
-            impulse[a] += f[a] * dt
         v[a] += f[a] * im
         w[a] += t[a] * ii
-        x[a] = x[a] * frame[FACTORS + k] + v[a] * dt
-        d = x[a] - x_ref[a] * frame[SCALES + k]
+        x[a] = x[a] * scales[k] + v[a] * dt
+        d = x[a] - x_ref[a] * scales[k + three]
         d2 += d * d
         f[a] = f_ext[a] if has_ext else 0.0
         t[a] = 0.0
@@ -179,10 +186,11 @@ def kick_drift(dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, f
     nch = counts.shape[0]
     xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
     ef, rf, jf = f_ext.reshape(-1), x_ref.reshape(-1), impulse.reshape(-1)
+    scales = _scales(frame)
     for c in prange(nch):
         moved = 0
         for i in range(np.uint64(c * n // nch), np.uint64((c + 1) * n // nch)):
-            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, limit2, frame, jf)
+            moved += _kick_drift_grain(i, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, limit2, scales, jf)
         counts[c, 1] = moved
     return counts[:, 1].sum()
 
@@ -234,7 +242,7 @@ def set_memory_table(rows: np.ndarray, table: np.ndarray) -> None:
 
 @njit(cache=True, inline="always")
 def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, norm, load, load_next, limit2,
-                   frame, impulse):
+                   scales, impulse):
     """_finish_grain then _kick_drift_grain for grains g0 … g1 − 1 (flat N×3 arrays):
     the end of one step and the start of the next.  Returns (non-finite, moved) counts."""
     bad = 0
@@ -256,7 +264,7 @@ def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_re
             prefetch(load, ahead)
             prefetch(load_next, ahead)
         bad += _finish_grain(i, 0.5 * dt, v, w, f, t, inv_m, inv_i, norm, load, load_next)
-        moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, frame, impulse)
+        moved += _kick_drift_grain(i, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, scales, impulse)
     return bad, moved
 
 
@@ -297,12 +305,13 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p,
     # which Numba compiles as if no two arrays alias
     xf, vf, wf, ff, tf = x.reshape(-1), v.reshape(-1), w.reshape(-1), f.reshape(-1), t.reshape(-1)
     ef, rf, jf = f_ext.reshape(-1), x_ref.reshape(-1), impulse.reshape(-1)
+    scales = _scales(frame)
     if finish:
         for c in prange(nch):
             g0 = 0 if c == 0 else owner_end[c - 1]
             _take_halos(c, g0, owner_end[c], ff, tf, load_next, owner_end, halo_f, halo_t)
             first_bad, first_moved = _finish_grains(g0, min(reached[c], owner_end[c]), dt, xf, vf, wf, ff, tf, ef,
-                                                    has_ext, inv_m, inv_i, rf, norm, load, load_next, limit2, frame,
+                                                    has_ext, inv_m, inv_i, rf, norm, load, load_next, limit2, scales,
                                                     jf)
             counts[c, 0] = first_bad
             counts[c, 1] = first_moved
@@ -356,7 +365,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p,
                 need = min(need, end)
                 if need > done:
                     nb, nm = _finish_grains(done, need, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, norm,
-                                            load, load_next, limit2, frame, jf)
+                                            load, load_next, limit2, scales, jf)
                     bad += nb
                     moved += nm
                     done = need
@@ -481,7 +490,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p,
         chunk_acc[c, 12] = p_box
         if finish:
             nb, nm = _finish_grains(done, end, dt, xf, vf, wf, ff, tf, ef, has_ext, inv_m, inv_i, rf, norm, load,
-                                    load_next, limit2, frame, jf)
+                                    load_next, limit2, scales, jf)
             counts[c, 0] += bad + nb
             counts[c, 1] += moved + nm
     if finish:
