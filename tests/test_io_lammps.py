@@ -116,9 +116,10 @@ def test_reading_a_hand_written_file(tmp_path, style, images, velocities):
     np.testing.assert_array_equal(state.radii, [0.76e-6, 0.8e-6, 0.76e-6])
     np.testing.assert_array_equal(state.densities, [2500, 2000, 2000])
     np.testing.assert_array_equal(state.immobile, [False, False, True])
-    expected_v = [[0.1, 0.2, -0.3], [0, 0, -0.2], [0, 0, 0]] if velocities else np.zeros((3, 3))
-    np.testing.assert_array_equal(state.velocities, expected_v)   # immobile grain 3: zero
+    expected_v = [[0.1, 0.2, -0.3], [0, 0, -0.2], [5, 5, 5]] if velocities else np.zeros((3, 3))
+    np.testing.assert_array_equal(state.velocities, expected_v)   # immobile grain 3: prescribed motion
     np.testing.assert_array_equal(state.angular_velocities[0], [1, 2, 3] if velocities else [0, 0, 0])
+    np.testing.assert_array_equal(state.angular_velocities[2], [0, 0, 0])  # an immobile grain does not spin
 
 
 def test_immobile_types_are_chosen_by_the_caller(tmp_path):
