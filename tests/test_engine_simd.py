@@ -34,7 +34,7 @@ def _pair_forces_asm() -> str:
     pi = np.sort(rng.integers(0, n - 1, n_pairs)).astype(np.int32)  # the types of neighbors.build_pairs
     pj = pi + 1
     shift = np.zeros(n_pairs, dtype=np.int8)
-    frame = cpu.new_frame(np.ones(3), np.zeros(3), 1e-3, 0.0)
+    frame = cpu.new_frame(np.ones(3))
     kernel(x, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, 0.5), np.zeros(n, dtype=np.bool_), pi, pj,
            shift, shift, shift, frame, np.array([0, n_pairs]), np.ones(10), cpu.memory_rows(n_pairs), 0,
            np.ones(n), np.ones(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.array([n]),

@@ -226,7 +226,8 @@ class Stopper:
 
     def done(self, row: dict) -> bool:
         pressure = self.comp["target_pressure"]
-        return bool(row["filling"] >= self.comp["target_filling"] or (pressure is not None and row["pressure"] >= pressure))
+        return bool(row["filling"] >= self.comp["target_filling"]
+                    or (pressure is not None and row["pressure"] >= pressure))
 
 
 def describe(sim: Simulation) -> str:

@@ -206,9 +206,9 @@ def read_lammps_data(path, immobile_types: Iterable[int] = (IMMOBILE_TYPE,)) -> 
 
     Returns grains ordered by atom id (ids in ``State.ids``), radii = diameter/2 [m],
     ``immobile`` = type in ``immobile_types``; an immobile grain keeps the file's velocity
-    (adem moves it at that velocity: prescribed motion) and no spin.  x and y are shifted by the box origin
-    (xlo, ylo) so that x ∈ [0, lx), y ∈ [0, ly); a coordinate outside the box is wrapped
-    into it and its image counter adjusted.  z is kept as in the file, and the open
+    (adem moves it at that velocity: prescribed motion) and no spin.  x and y are shifted
+    by the box origin (xlo, ylo) so that x ∈ [0, lx), y ∈ [0, ly); a coordinate outside the
+    box is wrapped into it and its image counter adjusted.  z is kept as in the file, and the open
     direction has no box: ``State.box.lz`` is None and the z image flag is ignored.
 
     Raises ValueError (with the line number) for a malformed file, duplicate ids, counts

@@ -110,7 +110,7 @@ class CpuEngine(Engine):
         self._box = state.box
         self._periodic = np.array(state.box.periodic, dtype=np.uint8)
         # the box as the kernels see it (kernels.new_frame); self._lengths is its lengths' view
-        self._frame = kernels.new_frame(state.box.lengths, np.zeros(3), dt, 0.0)
+        self._frame = kernels.new_frame(state.box.lengths)
         self._lengths = self._frame[kernels.LENGTHS:kernels.LENGTHS + 3]
         self._rmax = float(state.radii.max())
         self.params = params
@@ -269,7 +269,7 @@ class CpuEngine(Engine):
     # ------------------------------------------------------------------ state and observables
     def kinetic_energies(self) -> tuple[float, float]:
         g = self._g
-        return kernels.kinetic_energies(g.v, g.w, g.mobile_masses, g.mobile_inertia)
+        return kernels.kinetic_energies(g.v, g.w, g.masses, g.inertia)
 
     def accumulators(self) -> np.ndarray:
         return self._acc.copy()
@@ -344,7 +344,7 @@ class _Grains:
     rebuild); internal grain k is grain ``order[k]`` of the user's State."""
 
     _ARRAYS = ("x", "v", "w", "images", "radii", "densities", "immobile", "f", "t", "f_ext", "masses", "inertia",
-               "mobile_masses", "mobile_inertia", "inv_m", "inv_i", "order", "norm", "load", "load_next", "impulse")
+               "inv_m", "inv_i", "order", "norm", "load", "load_next", "impulse")
 
     def __init__(self, state: State, forces, torques, f_ext, order):
         o = np.ascontiguousarray(order, dtype=np.int64)
@@ -355,13 +355,13 @@ class _Grains:
         self.w[self.immobile] = 0.0  # immobile grains keep their (prescribed) velocity, and do not spin
         self.f, self.t, self.f_ext = forces[o], torques[o], np.ascontiguousarray(f_ext, dtype=np.float64)[o]
         self.has_ext = bool(np.any(self.f_ext != 0.0))  # else the kernels need not read f_ext
-        self.masses, self.inertia = state.masses[o], state.moments_of_inertia[o]
-        # the kinetic energies count the mobile grains only (a prescribed grain's is given)
-        self.mobile_masses = np.where(self.immobile, 0.0, self.masses)
-        self.mobile_inertia = np.where(self.immobile, 0.0, self.inertia)
+        masses, inertia = state.masses[o], state.moments_of_inertia[o]
+        # 0 for immobile grains: the kinetic energies count the mobile ones only (a
+        # prescribed grain's is given), and forces do not move them
+        self.masses, self.inertia = np.where(self.immobile, 0.0, masses), np.where(self.immobile, 0.0, inertia)
+        self.inv_m = np.where(self.immobile, 0.0, 1.0 / masses)
+        self.inv_i = np.where(self.immobile, 0.0, 1.0 / inertia)
         self.impulse = np.zeros((len(o), 3))  # of the prescribed grains [N s] (kernels._kick_drift_grain)
-        self.inv_m = np.where(self.immobile, 0.0, 1.0 / self.masses)
-        self.inv_i = np.where(self.immobile, 0.0, 1.0 / self.inertia)
         # friction norms and stability loads (CpuEngine._start_loads), the next loads' sums
         self.norm, self.load, self.load_next = np.zeros(len(o)), np.zeros(len(o)), np.zeros(len(o))
 

@@ -105,14 +105,12 @@ LENGTHS, RATES, FACTORS, SCALES, REBUILD_SCALE = 0, 3, 6, 9, 12
 FRAME = 13
 
 
-def new_frame(lengths, rates, dt: float, rebuild_scale: float) -> np.ndarray:
-    """A box ``frame`` (above): lengths [m], strain rates [1/s], S = 1."""
+def new_frame(lengths) -> np.ndarray:
+    """A box ``frame`` (above) of the lengths [m], fixed (set_rates makes it deform), S = 1."""
     frame = np.zeros(FRAME)
     frame[LENGTHS:LENGTHS + 3] = lengths
-    frame[RATES:RATES + 3] = rates
-    frame[FACTORS:FACTORS + 3] = np.exp(np.asarray(rates, dtype=np.float64) * dt)
+    frame[FACTORS:FACTORS + 3] = 1.0
     frame[SCALES:SCALES + 3] = 1.0
-    frame[REBUILD_SCALE] = rebuild_scale
     return frame
 
 
@@ -468,7 +466,8 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p,
                     wfz -= fz
                 if deforming:  # fx, fy, fz is the force on i: −F_j
                     c3 = u3 * j
-                    p_box += (fx * ex * (xf[c3] + sx[k] * lx - xf[a]) + fy * ey * (xf[c3 + u1] + sy[k] * ly - xf[a + u1])
+                    p_box += (fx * ex * (xf[c3] + sx[k] * lx - xf[a])
+                              + fy * ey * (xf[c3 + u1] + sy[k] * ly - xf[a + u1])
                               + fz * ez * (xf[c3 + u2] + sz[k] * lz - xf[a + u2]))
                 e_el += s9[o]
                 e_ad += s10[o]

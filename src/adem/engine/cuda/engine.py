@@ -116,7 +116,7 @@ class CudaEngine(Engine):
         self._d_offsets = cuda.to_device(self.offsets)
         # the boxes as the kernels see them (kernels.py; self._lengths: the lengths' view),
         # and each body's √limit2 (kernels.integrate): skin/2, skin/4 while it deforms
-        self._frame = np.array([new_frame(b.box.lengths, np.zeros(3), self.dt, 0.0) for b in self.bodies])
+        self._frame = np.array([new_frame(b.box.lengths) for b in self.bodies])
         self._lengths = self._frame[:, LENGTHS:LENGTHS + 3]
         self._limit2 = np.full(len(self.bodies), -1.0 if rebuild_every_step else (0.5 * self.skin) ** 2)
         self._put_frame()

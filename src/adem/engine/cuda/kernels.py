@@ -365,7 +365,8 @@ def _cell_of(c, k, b, frame, periodic, counts, fgrid):
 
 @cuda.jit(device=True)
 def _cell(x, i, b, frame, periodic, counts, fgrid):
-    return (_cell_of(x[0, i], 0, b, frame, periodic, counts, fgrid), _cell_of(x[1, i], 1, b, frame, periodic, counts, fgrid),
+    return (_cell_of(x[0, i], 0, b, frame, periodic, counts, fgrid),
+            _cell_of(x[1, i], 1, b, frame, periodic, counts, fgrid),
             _cell_of(x[2, i], 2, b, frame, periodic, counts, fgrid))
 
 
