@@ -10,7 +10,7 @@ alone and once beside ``--busy`` such processes (started half a second before th
 and killed after it), engines and states taking turns in an order that flips every round.
 adem runs as in bench_throughput.py (``Simulation(..., threads=T)``, a 100-step warm-up,
 ``sim.run(steps)``; its thread count may drop while the cores are shared, and the steps it
-ran on each count are reported); LIGGGHTS runs with the bonds held
+ran on each count are reported); LIGGGHTS runs the shipped input (its bonds held)
 (bench_throughput.peer_inputs, ``mpirun -np RANKS``), timed by its own Loop time.
 
 It prints, per engine, the best and median grain-steps/s alone and loaded and the ratio
@@ -36,7 +36,7 @@ import bench_throughput as bt  # noqa: E402  (imports adem first: NUMBA_THREADIN
 
 import adem  # noqa: E402
 
-PEER = "LIGGGHTS-bonds-held"
+PEER = "LIGGGHTS"
 
 
 def start_busy(n: int) -> list:

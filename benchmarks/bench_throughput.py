@@ -330,34 +330,31 @@ def time_ours(state, material, threads, steps, warmup, max_wait=0.0) -> dict:
 _LOOP = re.compile(r"Loop time of\s+(\S+)\s+on\s+(\d+)\s+procs\s+for\s+(\d+)\s+steps\s+with\s+(\d+)\s+atoms")
 
 
-def cohesive_liggghts_input(peers_dir, outdir, material) -> Path:
-    """The LIGGGHTS input with its SJKR cohesion set so that it holds the bonds.
+def check_liggghts_cohesion(peers_dir, material) -> float:
+    """The SJKR cohesion energy density k [J/m³] of peers/liggghts.in, checked to hold the bonds.
 
     The first version of peers/liggghts.in used cohesionEnergyDensity 1e5 J/m³: at δ_eq its cohesion
     (k A with A = π/4 (d−2R)(d)(d)(d+2R)/d² ≈ π R δ) is ~1e-10 N against ~2.4e-7 N of Hertz
     repulsion, so the body springs apart in ~200 steps and the timed run computes almost
-    no contacts.  Here k = f_adh / (π R δ_eq), so that the cohesion balances at δ_eq like
-    our DMT adhesion and the bonds stay in contact: the same work per step as ours.  The
-    input now in benchmarks/peers already sets that k (2.0924e8 J/m³), so both LIGGGHTS
-    rows time the same work; with another input they differ.
-    """
-    k = material.pull_off_force / (math.pi * material.radius * material.equilibrium_overlap)
-    text = (peers_dir / "liggghts.in").read_text()
-    new, count = re.subn(r"(cohesionEnergyDensity peratomtypepair 2)( [0-9.eE+-]+){4}",
-                         lambda m: m.group(1) + f" {k:.6g}" * 4, text)
-    if count != 1:
-        raise RuntimeError("liggghts.in: no cohesionEnergyDensity line to adjust")
-    path = Path(outdir) / "liggghts_bonds_held.in"
-    path.write_text("# derived from benchmarks/peers/liggghts.in by bench_throughput.py: cohesion = f_adh at δ_eq\n" + new)
-    return path
+    no contacts.  The input must set k = f_adh / (π R δ_eq), so that the cohesion balances at
+    δ_eq like our DMT adhesion and the bonds stay in contact: the same work per step as ours.
+    A RuntimeError if it sets another value (more than 0.1 % off)."""
+    want = material.pull_off_force / (math.pi * material.radius * material.equilibrium_overlap)
+    m = re.search(r"cohesionEnergyDensity peratomtypepair 2((?: [0-9.eE+-]+){4})", (peers_dir / "liggghts.in").read_text())
+    if m is None:
+        raise RuntimeError("liggghts.in: no cohesionEnergyDensity line")
+    values = [float(x) for x in m.group(1).split()]
+    if any(abs(v / want - 1.0) > 1e-3 for v in values):
+        raise RuntimeError(f"liggghts.in: cohesionEnergyDensity {values} J/m³ does not hold the bonds at δ_eq; "
+                           f"it must be f_adh / (π R δ_eq) = {want:.6g} J/m³ for this material")
+    return values[0]
 
 
 def peer_inputs(peers_dir, outdir, material) -> list:
-    """Every peer as (name, executable, input file, data-file style): LIGGGHTS with the
-    shared input, LIGGGHTS with the bonds held (cohesive_liggghts_input), LAMMPS."""
+    """Every peer as (name, executable, input file, data-file style): LIGGGHTS (its cohesion
+    checked to hold the bonds, check_liggghts_cohesion) and LAMMPS with the shipped inputs."""
+    check_liggghts_cohesion(peers_dir, material)
     return [("LIGGGHTS", "liggghts", peers_dir / "liggghts.in", "granular"),
-            ("LIGGGHTS-bonds-held", "liggghts", cohesive_liggghts_input(peers_dir, outdir, material).resolve(),
-             "granular"),
             ("LAMMPS", "lmp", peers_dir / "lammps.in", "sphere")]
 
 
@@ -778,11 +775,10 @@ def _scaling_reply(proc, tag: str):
 
 def scaling_peers(args, outdir) -> list:
     """The peers of --scaling-peers, as (name, executable, input, data-file style): LIGGGHTS
-    with the bonds held (cohesive_liggghts_input) and LAMMPS, the two whose bonds stay in
-    contact, so that their work per step does not depend on how many steps are timed."""
+    and LAMMPS, whose bonds both stay in contact, so that their work per step does not depend
+    on how many steps are timed."""
     ensure_peer_codes()
-    peers = peer_inputs(find_peers_dir(args.peers_dir), outdir, adem.Material.silica())
-    return [peer for peer in peers if peer[0] != "LIGGGHTS"]
+    return peer_inputs(find_peers_dir(args.peers_dir), outdir, adem.Material.silica())
 
 
 def _print_peer_scaling(rows, peer_runs, args) -> list:
