@@ -18,6 +18,7 @@ import pytest
 
 import adem
 from adem.engine.cpu import kernels as cpu
+from adem.engine.frame import new_frame
 from adem.model import contact
 
 
@@ -35,7 +36,7 @@ def _pair_forces_asm() -> str:
     pi = np.sort(rng.integers(0, n - 1, n_pairs)).astype(np.int32)  # the types of neighbors.build_pairs
     pj = pi + 1
     shift = np.zeros(n_pairs, dtype=np.int8)
-    frame = cpu.new_frame(np.ones(3))
+    frame = new_frame(np.ones(3))
     kernel(x, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, 0.5), np.zeros(n, dtype=np.bool_), pi, pj,
            shift, shift, shift, frame, np.array([0, n_pairs]), contact.Params(*np.ones(len(contact.Params._fields))),
            cpu.memory_rows(n_pairs), cpu.history_rows(n_pairs, 0), 0,

@@ -143,3 +143,43 @@ def test_the_cycle_finder_passes_a_layered_package(tmp_path):
     files = {"__init__.py": "from ._version import v\n", "_version.py": "v = '1'\n",
              "low.py": "from ._version import v\n", "high.py": "from . import low\ndef f():\n    import pkg.low\n"}
     assert cycles(import_graph(_write(tmp_path, files), "pkg")) == []
+
+
+def test_neither_backend_imports_the_other():
+    """engine/cpu and engine/cuda share only what lies in engine/ (the box frame, the
+    accumulators, the checkpoint's fields): neither imports a module of the other."""
+    graph = import_graph()
+    for one, other in (("adem.engine.cpu", "adem.engine.cuda"), ("adem.engine.cuda", "adem.engine.cpu")):
+        mine = [m for m in graph if m == one or m.startswith(one + ".")]
+        assert mine, one
+        crossing = {m: sorted(t for t in graph[m] if t == other or t.startswith(other + ".")) for m in mine}
+        assert not any(crossing.values()), f"{one} imports {other}: {crossing}"
+    assert "adem.engine.frame" in graph["adem.engine.cuda.kernels"] & graph["adem.engine.cpu.kernels"]
+
+
+def test_importing_a_backend_leaves_the_contact_laws_functions_plain():
+    """Importing a backend's kernels (which compile the laws' functions for Numba or CUDA)
+    does not replace a function of adem.model.contact or adem.model.jkr_wada by a compiled
+    one: run in a fresh interpreter, so that nothing was imported before."""
+    import subprocess
+    import sys
+
+    code = """if True:
+        import types
+        from adem.model import contact, jkr_wada
+        laws = (contact, jkr_wada)
+        before = {(m.__name__, name): getattr(m, name) for m in laws for name in m.COMPILED}
+        import adem.engine.cpu.kernels
+        try:
+            import adem.engine.cuda.kernels  # (on Numba's CUDA simulator here: conftest)
+        except ImportError:  # no numba-cuda
+            pass
+        changed = [key for key, fn in before.items() if getattr(__import__(key[0], fromlist=['x']), key[1]) is not fn]
+        compiled = [key for key, fn in before.items() if type(fn) is not types.FunctionType]
+        assert len(before) > 5 and not changed and not compiled, (changed, compiled)
+        print("plain", len(before))
+    """
+    env = {**os.environ, "PYTHONPATH": SRC}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("plain")

@@ -12,6 +12,7 @@ import numpy as np
 from ...model import contact, law
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, Engine, carried_history, saved_accumulators
+from ..frame import LENGTHS, SCALES, new_frame, set_rates
 from ..geometry import box_with_lengths, check_box, shifts_in_lengths
 from . import kernels, neighbors, reorder
 
@@ -109,9 +110,9 @@ class CpuEngine(Engine):
         check_box(state.box, float(state.radii.max()), skin)
         self._box = state.box
         self._periodic = np.array(state.box.periodic, dtype=np.uint8)
-        # the box as the kernels see it (kernels.new_frame); self._lengths is its lengths' view
-        self._frame = kernels.new_frame(state.box.lengths)
-        self._lengths = self._frame[kernels.LENGTHS:kernels.LENGTHS + 3]
+        # the box as the kernels see it (adem.engine.frame); self._lengths is its lengths' view
+        self._frame = new_frame(state.box.lengths)
+        self._lengths = self._frame[LENGTHS:LENGTHS + 3]
         self._rmax = float(state.radii.max())
         self.params = params
         self._law = law.module_of(params)
@@ -146,7 +147,7 @@ class CpuEngine(Engine):
                                 self._memory[self._cur[0]], self._acc, self.dt)
             check_box(self.box(), self._rmax, self.skin)  # a shrinking box may have become too small
         kept = self._history_table() if self._law.N_HISTORY and getattr(self, "_pairs", None) is not None else None
-        self._frame[kernels.SCALES:kernels.SCALES + 3] = 1.0
+        self._frame[SCALES:SCALES + 3] = 1.0
         lengths, periodic = self._lengths, self._periodic
         neighbors.wrap_positions(g.x, g.images, lengths, periodic)
         g.permute(neighbors.spatial_order(g.x, g.radii, lengths, periodic, self.skin))
@@ -176,7 +177,7 @@ class CpuEngine(Engine):
 
     def _pair_list(self) -> tuple:
         """The pair list as the kernels take it: i, j (int32), the periodic shifts of j in
-        units of the box (int8, x, y, z), the box frame (kernels.new_frame)."""
+        units of the box (int8, x, y, z), the box frame (adem.engine.frame)."""
         return (*self._pairs, self._frame)
 
     def _pair_shifts(self) -> np.ndarray:
@@ -189,7 +190,7 @@ class CpuEngine(Engine):
 
     def set_strain_rate(self, rates) -> None:
         # a law that holds pairs in contact out to a gap of reach(p) lists them from that much closer
-        self._half_skin = (kernels.set_rates(self._frame, rates, self.dt, self.skin, self._rmax)
+        self._half_skin = (set_rates(self._frame, rates, self.dt, self.skin, self._rmax)
                            - 0.5 * self._law.reach(self.params))
 
     def impulses(self) -> np.ndarray:
@@ -337,7 +338,7 @@ class CpuEngine(Engine):
         arrays = {"acc": self._acc, "x_ref": self._x_ref, "order": self._g.order,
                   "pair_memory": kernels.memory_table(self._memory[self._cur[0]], len(self._pairs[0])),
                   "stability_load": self._g.load, "pair_i": self._pairs[0], "pair_j": self._pairs[1],
-                  "impulse": self._g.impulse, "box_scale": self._frame[kernels.SCALES:kernels.SCALES + 3].copy()}
+                  "impulse": self._g.impulse, "box_scale": self._frame[SCALES:SCALES + 3].copy()}
         if self._law.N_HISTORY:
             arrays["pair_history"] = kernels.memory_table(self._history[self._cur[0]], len(self._pairs[0]))
         # the shifts saved in m, as files before int8 shifts had them
@@ -351,7 +352,7 @@ class CpuEngine(Engine):
         if "impulse" in ck:
             self._g.impulse = np.ascontiguousarray(ck["impulse"], dtype=np.float64)
         if "box_scale" in ck:
-            self._frame[kernels.SCALES:kernels.SCALES + 3] = ck["box_scale"]
+            self._frame[SCALES:SCALES + 3] = ck["box_scale"]
         zero = np.zeros(len(ck["pair_i"]))
         self._pairs = (ck["pair_i"].astype(np.int32), ck["pair_j"].astype(np.int32),
                        *(shifts_in_lengths(ck.get(name, zero), length)

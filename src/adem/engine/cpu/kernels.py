@@ -47,18 +47,20 @@ from numba import njit, prange
 
 from ...model import law
 from ...model.layout import ACC, MEMORY, MEMORY_DTYPE, N_MEMORY, N_OUT, OUT, Memory, slots
+from .. import frame as _frame_layout
 from ..base import NEEDS_REBUILD, OK, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
+from ..frame import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES
 from .prefetch import prefetch
 
 
 def _drop_stale_cache() -> None:
     """Numba keys a cached kernel by the file that defines it only.  The kernels here
-    inline the contact laws, so their cache is dropped whenever a law's file changes
-    (adem.model.law.kernel_sources)."""
+    inline the contact laws and the box frame's offsets, so their cache is dropped whenever
+    a law's file (adem.model.law.kernel_sources) or adem.engine.frame changes."""
     here = os.path.dirname(os.path.abspath(__file__))
     cache = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(here, "__pycache__")
     digest = hashlib.sha256()
-    for source in law.kernel_sources():
+    for source in [*law.kernel_sources(), _frame_layout.__file__]:
         with open(source, "rb") as fh:
             digest.update(fh.read())
     digest = digest.hexdigest()
@@ -101,38 +103,7 @@ _N_CHUNK_ACC = len(CHUNK)
 # The per-grain work uses the N×3 arrays as flat views (element 3i + k), which compiles
 # to much tighter code than 2-D indexing.
 
-# The box (``frame``, float64, FRAME entries): the periodic lengths L [m] (0 along an open
-# axis), the strain rates e = d ln L / dt [1/s], the factors exp(e dt) of one step, the
-# factors S = L / L_build since the pair list was built, and the least S before the list
-# may miss a pair (rebuild_scale).  A deforming box maps positions affinely: each step's
-# drift is x ← x exp(e dt) + v dt (v the peculiar velocity, relative to the flow e ⊙ x), and
-# the contact law sees the relative velocity u_j − u_i + e ⊙ r_ij.  With e = 0 every
-# factor is 1.0 exactly and the arithmetic is that of a fixed box.
-LENGTHS, RATES, FACTORS, SCALES, REBUILD_SCALE = 0, 3, 6, 9, 12
-FRAME = 13
-
-
-def new_frame(lengths) -> np.ndarray:
-    """A box ``frame`` (above) of the lengths [m], fixed (set_rates makes it deform), S = 1."""
-    frame = np.zeros(FRAME)
-    frame[LENGTHS:LENGTHS + 3] = lengths
-    frame[FACTORS:FACTORS + 3] = 1.0
-    frame[SCALES:SCALES + 3] = 1.0
-    return frame
-
-
-def set_rates(frame: np.ndarray, rates, dt: float, skin: float, r_max: float) -> float:
-    """Make a box ``frame`` deform at ``rates`` (3,) [1/s] from now on; returns the largest
-    distance [m] a grain may move from its mapped place before the list is rebuilt.  While
-    the box deforms that is skin/4, and the list is also rebuilt once the box has shrunk
-    until (1 − S)(2 R_max + skin) = skin/2: a pair's distance then has changed by at most the
-    skin.  Fixed: skin/2, as ever."""
-    rates = np.asarray(rates, dtype=np.float64)
-    deforming = bool(np.any(rates != 0.0))
-    frame[RATES:RATES + 3] = rates
-    frame[FACTORS:FACTORS + 3] = np.exp(rates * dt)
-    frame[REBUILD_SCALE] = 1.0 - 0.5 * skin / (2.0 * r_max + skin) if deforming else 0.0
-    return (0.25 if deforming else 0.5) * skin
+# The box frame (``frame``): adem.engine.frame, the layout both backends share.
 
 
 @njit(cache=True)

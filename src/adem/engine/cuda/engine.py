@@ -32,7 +32,7 @@ from ...model import contact
 from ...model.layout import MEMORY, N_MEMORY
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, WORK_BOX, Engine, saved_accumulators
-from ..cpu.kernels import FACTORS, LENGTHS, RATES, SCALES, new_frame, set_rates
+from ..frame import FACTORS, LENGTHS, RATES, SCALES, new_frame, set_rates
 from ..geometry import box_with_lengths, check_box, grid_shape, shifts_in_lengths
 from . import kernels as k
 
@@ -190,7 +190,7 @@ class CudaEngine(Engine):
 
     def set_strain_rate(self, rates, body: int = 0) -> None:
         """Deform body ``body``'s box from now on at the strain rates (3,) [1/s] (as the cpu
-        engine, adem.engine.cpu.kernels.set_rates)."""
+        engine, adem.engine.frame.set_rates)."""
         half_skin = set_rates(self._frame[body], rates, self.dt, self.skin, self.bodies[body].r_max)
         if not self.rebuild_every_step:
             self._limit2[body] = half_skin ** 2

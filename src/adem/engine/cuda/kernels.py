@@ -21,7 +21,7 @@ space order (sorted by cell at every rebuild: ``reorder``; ints[ORDER, i] is gra
 index in the users' states concatenated); ints[BODY, i] names grain i's body, whose box is
 frame[b] and whose law parameters are consts[b, :LIMIT2] in the field order of the law's
 Params (read as a Params by _params; column LIMIT2: its displacement limit, integrate).
-A body's ``frame`` row is the CPU kernels' box frame (adem.engine.cpu.kernels.new_frame):
+A body's ``frame`` row is the box frame both backends share (adem.engine.frame):
 the periodic lengths L [m] (x, y, z; 0 along an open axis), the strain rates
 e = d ln L / dt [1/s], the factors exp(e dt) of one step, the factors S = L / L_build
 since the neighbour list was built and the least S before the list may miss a pair.  The
@@ -57,7 +57,7 @@ from numba import config, cuda
 from ...model import contact, law
 from ...model.layout import ACC, MEMORY, N_ACC, Memory, slots
 from ..base import NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
-from ..cpu.kernels import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES
+from ..frame import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES
 from ..geometry import nearest_image, wrap_coordinate
 from .compiling import KERNEL, STEPS_KERNEL, THREADS, no_contraction, signature
 
