@@ -269,3 +269,36 @@ def test_compiled_kernels_use_the_present_source_of_the_contact_law():
         np.testing.assert_allclose(sim.forces[0], force, rtol=0, atol=1e-12 * np.abs(force).max())
         np.testing.assert_allclose(sim.torques[0], torque_i, rtol=0, atol=1e-12 * scale_t)
         np.testing.assert_allclose(sim.torques[1], torque_j, rtol=0, atol=1e-12 * scale_t)
+
+
+def test_the_cpu_kernels_cache_is_dropped_when_an_inlined_file_changes(tmp_path):
+    """The CPU kernels inline the contact laws and the box frame's offsets, which Numba's
+    cache key does not see: their cache files go whenever one of those files changes."""
+    import os
+
+    from adem.engine import frame
+    from adem.engine.cpu import kernels
+    from adem.model import contact, law
+
+    sources = kernels.inlined_sources()
+    assert {os.path.abspath(frame.__file__), os.path.abspath(contact.__file__),
+            os.path.abspath(law.__file__)} <= {os.path.abspath(s) for s in sources}
+    inlined = [tmp_path / "a.py", tmp_path / "b.py"]
+    for path in inlined:
+        path.write_text("X = 1\n")
+    cache = tmp_path / "cache"
+    stale = cache / "sub" / "kernels.advance-1.py312.nbi"
+    other = cache / "neighbors.build-1.py312.nbi"
+
+    def cached():
+        stale.parent.mkdir(parents=True, exist_ok=True)
+        stale.write_text("")
+        other.write_text("")
+
+    kernels.drop_stale_cache(inlined, str(cache))     # first call: no digest yet
+    cached()
+    kernels.drop_stale_cache(inlined, str(cache))
+    assert stale.exists()                             # nothing changed: kept
+    inlined[1].write_text("X = 2\n")
+    kernels.drop_stale_cache(inlined, str(cache))
+    assert not stale.exists() and other.exists()      # b.py changed: the kernels' files dropped

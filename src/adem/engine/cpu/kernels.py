@@ -53,14 +53,18 @@ from ..frame import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES
 from .prefetch import prefetch
 
 
-def _drop_stale_cache() -> None:
-    """Numba keys a cached kernel by the file that defines it only.  The kernels here
-    inline the contact laws and the box frame's offsets, so their cache is dropped whenever
-    a law's file (adem.model.law.kernel_sources) or adem.engine.frame changes."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    cache = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(here, "__pycache__")
+def inlined_sources() -> list[str]:
+    """The files whose code the kernels here inline: the contact laws'
+    (adem.model.law.kernel_sources) and the box frame's offsets (adem.engine.frame)."""
+    return [*law.kernel_sources(), _frame_layout.__file__]
+
+
+def drop_stale_cache(sources, cache: str) -> None:
+    """Numba keys a cached kernel by the file that defines it only, not by the ``sources``
+    it inlines: the kernels' cache files under ``cache`` are removed whenever one of those
+    files has changed since the last call (a digest of them is kept there)."""
     digest = hashlib.sha256()
-    for source in [*law.kernel_sources(), _frame_layout.__file__]:
+    for source in sources:
         with open(source, "rb") as fh:
             digest.update(fh.read())
     digest = digest.hexdigest()
@@ -84,7 +88,8 @@ def _drop_stale_cache() -> None:
         pass
 
 
-_drop_stale_cache()
+drop_stale_cache(inlined_sources(), os.environ.get("NUMBA_CACHE_DIR")
+                 or os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__"))
 
 # The contact law of the parameters handed in (adem.model.law picks it by their type):
 # Numba compiles, and caches, the kernels once for each law.
