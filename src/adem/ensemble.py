@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .engine import base
-from .simulation import Simulation, SimulationUnstable, drive, total_steps, unstable_message
+from .engine import base, engine_class
+from .simulation import Simulation, advance_guarded, drive, total_steps
 
 __all__ = ["Ensemble"]
 
@@ -44,40 +44,36 @@ class Ensemble:
         self._shared = None
         self._active = list(self.members)
         self._running = list(self.members)
-        if self.backend == "cuda":
+        self._packs = engine_class(self.backend).packs_bodies
+        if self._packs:
             self._pack()
 
     def _pack(self, members=None) -> None:
-        """One CudaEngine for ``members`` (default all), continuing each from its engine's
-        checkpoint."""
-        from .engine.cuda.engine import CudaEngine
-
+        """One shared engine (the backend's Engine.ensemble) for ``members`` (default all),
+        continuing each from its engine's checkpoint."""
         self._active = list(self.members if members is None else members)
         if not self._active:
             self._shared = None
             return
         rows = []
         for m in self._active:
-            m._sync_in()
+            m.sync()
             arrays, attrs = m.engine.checkpoint()
             rows.append((m.state, m.forces, m.torques, m.external_force, m.params, {**arrays, **attrs}))
         first = self._active[0]
-        self._shared = CudaEngine.ensemble(rows, dt=first.dt, skin=first.skin, max_overlap=first.max_overlap,
-                                           rebuild_every_step=first.rebuild_every_step)
+        self._shared = engine_class(self.backend).ensemble(rows, dt=first.dt, skin=first.skin,
+                                                           max_overlap=first.max_overlap,
+                                                           rebuild_every_step=first.rebuild_every_step)
         for b, m in enumerate(self._active):
-            m.engine = _Member(self._shared, b)
+            m.use_engine(_Member(self._shared, b))
 
     def release(self) -> None:
         """Give every member an engine of its own again (continuing exactly where it is)."""
         if self._shared is None:
             return
-        from .engine.cuda.engine import CudaEngine
-
-        for b, m in enumerate(self._active):
-            arrays, attrs = self._shared.checkpoint(b)
-            m.engine = CudaEngine(m.state, m.forces, m.torques, m.external_force, m.params, dt=m.dt, skin=m.skin,
-                                  max_overlap=m.max_overlap, rebuild_every_step=m.rebuild_every_step,
-                                  checkpoint={**arrays, **attrs})
+        for m in self._active:
+            arrays, attrs = m.engine.checkpoint()
+            m.use_engine(m.new_engine({**arrays, **attrs}))
         self._shared = None
 
     def run(self, steps: int | None = None, *, until=None, max_steps=None, max_time: float | None = None,
@@ -95,7 +91,7 @@ class Ensemble:
         remaining = {id(m): total_steps(steps, cap, max_time, check_every, self.dt)
                      for m, cap in zip(self.members, caps)}
         active = [m for m in self.members if remaining[id(m)] > 0]
-        if self.backend == "cuda" and [id(m) for m in active] != [id(m) for m in self._active]:
+        if self._packs and [id(m) for m in active] != [id(m) for m in self._active]:
             self.release()
             self._pack(active)
         most = 0
@@ -115,46 +111,22 @@ class Ensemble:
             still = [m for m in active if remaining[id(m)] > 0 and all(m is not f for f in finished)]
             if len(still) == len(active) or not still:  # all go on, or all are done (and stay packed)
                 break
-            if self.backend == "cuda":
+            if self._packs:
                 self.release()
                 self._pack(still)
             active = still
         return most
 
     def _advance(self, nsteps: int) -> None:
-        members = self._running
-        good = [(m.engine.snapshot() if self._shared is None else None, m.step) for m in members]
         if self._shared is not None:
-            shared_good = self._shared.snapshot()
-            completed, status = self._shared.advance(nsteps)
-            if status == base.OK:
-                for m in members:
-                    m.step += completed
-                    m.engine.pull(m.state, m.forces, m.torques)
-                return
-            self._shared.restore(shared_good)
-            failed, who = good[0][1] + completed + 1, "a member of the ensemble"
+            advance_guarded([(self._shared, self._running)], nsteps, lambda members: "a member of the ensemble")
         else:
-            for m in members:
-                completed, status = m.engine.advance(nsteps)
-                m.step += completed
-                if status != base.OK:
-                    failed, who = m.step + 1, f"ensemble member {self.members.index(m)}"
-                    break
-                m.engine.pull(m.state, m.forces, m.torques)
-            else:
-                return
-        for (snap, step), m in zip(good, members):
-            if snap is not None:
-                m.engine.restore(snap)
-            m.step = step
-            m.engine.pull(m.state, m.forces, m.torques)
-        raise SimulationUnstable(f"{who}: " + unstable_message(status, failed, good[0][1], self.dt,
-                                                               self.members[0].max_overlap))
+            advance_guarded([(m.engine, [m]) for m in self._running], nsteps,
+                            lambda members: f"ensemble member {self.members.index(members[0])}")
 
 
 class _Member(base.Engine):
-    """One body of a shared CudaEngine, as the engine of its Simulation."""
+    """One body of a shared engine (Engine.ensemble), as the engine of its Simulation."""
 
     name = "cuda"
 

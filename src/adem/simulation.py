@@ -22,6 +22,10 @@ from .state import State
 
 __all__ = ["Simulation", "SimulationUnstable"]
 
+# the State's attributes (everything its methods read) that bring sim.state up to date
+_STATE_FIELDS = frozenset(("positions", "velocities", "angular_velocities", "radii", "densities", "prescribed",
+                           "images", "ids", "box"))
+
 LEVER_ARMS = {"radius": 0.0, "contact": 1.0}
 FRICTION_SCHEMES = ("explicit", "limited")
 # The "limited" friction keeps the bound S of contact.stability_loads on Δt λ below this
@@ -39,6 +43,56 @@ class SimulationUnstable(RuntimeError):
 class _Observer:
     callback: object
     every: int
+
+
+def _bring_up_to_date(state: "_EngineState") -> None:
+    """Copy the engine's state into ``state`` if a run has moved it since the last copy."""
+    fields = object.__getattribute__(state, "__dict__")
+    pull = fields.get("_pull")
+    if pull is not None:
+        fields["_pull"] = None
+        pull()
+
+
+class _EngineState(State):
+    """``Simulation.state``: a State that the engine brings up to date (positions,
+    velocities, spins, images, box; with the forces and torques) when any of its attributes
+    is first read or set after a run, so that a run copies nothing back that no one reads.
+    While it waits, all the arrays it holds are read-only: an array taken out before a run is
+    not brought up to date until ``sim.state`` is read again, and a write into it raises
+    rather than being lost.  Pickled (and copied) as a plain State."""
+
+    def __getattribute__(self, name):
+        if name in _STATE_FIELDS:
+            _bring_up_to_date(self)
+        return object.__getattribute__(self, name)
+
+    def __setattr__(self, name, value) -> None:
+        if name in _STATE_FIELDS:
+            _bring_up_to_date(self)
+        object.__setattr__(self, name, value)
+
+    def __reduce__(self):
+        return State.from_arrays, (self.arrays(),)
+
+    @classmethod
+    def of(cls, state: State) -> "_EngineState":
+        """``state`` itself (no copy) as an _EngineState, up to date."""
+        out = cls.__new__(cls)
+        object.__getattribute__(out, "__dict__").update(vars(state), _pull=None)
+        return out
+
+    def waiting(self) -> bool:
+        """Whether a run has moved the engine's state since it was last copied here."""
+        return object.__getattribute__(self, "__dict__")["_pull"] is not None
+
+    def wait_for(self, pull) -> None:
+        """Call ``pull()`` (the engine's state into these arrays) before the next reading."""
+        object.__getattribute__(self, "__dict__")["_pull"] = pull
+
+    def unread(self, name: str):
+        """Attribute ``name`` as it was last brought up to date (without a copy from the engine)."""
+        return object.__getattribute__(self, name)
 
 
 class Simulation:
@@ -86,6 +140,11 @@ class Simulation:
 
     The stepping itself is the engine's (``self.engine``, adem.engine.base.Engine): this
     class owns the state, the observers, save/load, the checks and the instability guard.
+    ``state``, ``forces`` and ``torques`` are copied from the engine only when read after a
+    run (an observer that reads only ``observables()`` copies no per-grain array): read
+    them through ``sim`` (``sim.state.positions``), as an array taken out before a run is
+    brought up to date only at the next reading of ``sim.state`` (until then it is
+    read-only, so that a write into it raises instead of being lost).
     """
 
     def __init__(self, state: State, material: Material | None = None, dt: float = 2.5e-11, *,
@@ -111,8 +170,9 @@ class Simulation:
         if not isinstance(self.material, Material):
             raise TypeError(f"material must be an adem.Material, got {type(self.material).__name__}")
         # its own State: the ones given (state, wall) are never changed
-        self.state = State.concatenate([state, wall], renumber=False) if wall is not None else state.copy()
-        if len(self.state) == 0:
+        self._state = _EngineState.of(State.concatenate([state, wall], renumber=False) if wall is not None
+                                      else state.copy())
+        if len(self._state) == 0:
             raise ValueError("state has no grains")
         self.dt = float(dt)
         self.backend = backend
@@ -136,30 +196,63 @@ class Simulation:
         n = len(self.state)
         self._observers: list[_Observer] = []
         if _checkpoint is None:
-            self.forces = np.zeros((n, 3))
-            self.torques = np.zeros((n, 3))
+            self._forces = np.zeros((n, 3))
+            self._torques = np.zeros((n, 3))
             self.external_force = np.zeros((n, 3))
             self.step = 0
         else:
-            self.forces = np.ascontiguousarray(_checkpoint["forces"])
-            self.torques = np.ascontiguousarray(_checkpoint["torques"])
+            self._forces = np.ascontiguousarray(_checkpoint["forces"])
+            self._torques = np.ascontiguousarray(_checkpoint["torques"])
             self.external_force = np.ascontiguousarray(_checkpoint["external_force"])
             self.step = int(_checkpoint["step"])
         self._strain_rate = self._checked_strain_rate(strain_rate)
-        options = dict(dt=self.dt, skin=self.skin, max_overlap=self.max_overlap,
-                       rebuild_every_step=self.rebuild_every_step, checkpoint=_checkpoint,
-                       strain_rate=self._strain_rate if np.any(self._strain_rate != 0.0) else None)
-        if backend == "cpu":
-            options["threads"] = threads
-        elif threads is not None:
+        if backend != "cpu" and threads is not None:
             raise ValueError(f"threads applies to the cpu backend only, not to backend = {backend!r}")
-        self.engine: base.Engine = engine_class(backend)(self.state, self.forces, self.torques, self.external_force,
-                                                         self.params, **options)
+        self._threads = threads
+        self.engine: base.Engine = self.new_engine(_checkpoint)
+        self._external_seen = self.external_force.copy()  # as the engine has it (sync)
         if _checkpoint is None:
             self._check_initial_overlaps(max_initial_overlap)
             self._evaluate_forces()
 
     # ------------------------------------------------------------------ set-up
+    @property
+    def state(self) -> State:
+        """The grains now (this simulation's own State; see the class docs on when it is copied
+        from the engine)."""
+        return self._state
+
+    @property
+    def forces(self) -> np.ndarray:
+        """(N, 3) [N] the force on every grain at the last force evaluation."""
+        _bring_up_to_date(self._state)
+        return self._forces
+
+    @property
+    def torques(self) -> np.ndarray:
+        """(N, 3) [N m] the torque on every grain at the last force evaluation."""
+        _bring_up_to_date(self._state)
+        return self._torques
+
+    def new_engine(self, checkpoint: dict | None = None) -> base.Engine:
+        """A new engine of this simulation's backend on its present state, forces and
+        external forces, continuing ``checkpoint`` (an engine's checkpoint() arrays and
+        attributes in one dict, as Simulation.load reads them) if given, else starting afresh."""
+        options = dict(dt=self.dt, skin=self.skin, max_overlap=self.max_overlap,
+                       rebuild_every_step=self.rebuild_every_step, checkpoint=checkpoint,
+                       strain_rate=self._strain_rate if np.any(self._strain_rate != 0.0) else None)
+        if self.backend == "cpu":
+            options["threads"] = self._threads
+        return engine_class(self.backend)(self.state, self.forces, self.torques, self.external_force, self.params,
+                                          **options)
+
+    def use_engine(self, engine: base.Engine) -> None:
+        """Run on ``engine`` from now on: one that continues this simulation exactly where
+        it is (its body in an ensemble's shared engine, adem.Ensemble, or new_engine() from
+        the present engine's checkpoint)."""
+        _bring_up_to_date(self._state)
+        self.engine = engine
+
     @property
     def time(self) -> float:
         """Simulated time [s]."""
@@ -205,7 +298,7 @@ class Simulation:
         mobile = ~self.state.immobile
         self.state.velocities[mobile] = velocity
         self.state.angular_velocities[mobile] = 0.0
-        self._sync_in()
+        self.sync()
 
     def attach(self, callback, every: int = 1000) -> None:
         """Call ``callback(sim)`` every ``every`` steps (and never between them).  Callbacks
@@ -244,14 +337,36 @@ class Simulation:
 
     def _evaluate_forces(self) -> None:
         bad = self.engine.evaluate()
-        self.engine.pull(self.state, self.forces, self.torques)
+        self._moved()
         if bad:
             raise SimulationUnstable(f"{bad} grains have a non-finite force at step {self.step}")
 
-    def _sync_in(self) -> None:
-        """Take up changes the user made to ``state`` or ``external_force`` between runs."""
+    def _moved(self) -> None:
+        """The engine's state has changed: copy it into ``state``, ``forces`` and
+        ``torques`` when they are next read, which stay read-only until then."""
+        if not self._state.waiting():
+            for a in self._copied_arrays():
+                a.flags.writeable = False
+            self._state.wait_for(self._pull)
+
+    def _copied_arrays(self) -> list:
+        """The arrays that are read-only while ``state`` waits for the engine's copy."""
+        return [self._state.unread(name) for name in _STATE_FIELDS if name != "box"] + [self._forces, self._torques]
+
+    def _pull(self) -> None:
+        for a in self._copied_arrays():
+            a.flags.writeable = True
+        self.engine.pull(self._state, self._forces, self._torques)
+
+    def sync(self) -> None:
+        """Take up the changes made to ``state`` or ``external_force`` since the engine last
+        saw them (the engine starts again from them: a fresh pair list, the forces evaluated
+        anew); run() does this first."""
+        if self._state.waiting() and np.array_equal(self.external_force, self._external_seen):
+            return  # no one has read (or changed) the state since the engine moved it
         if self.engine.take_up(self.state, self.forces, self.torques, self.external_force):
             self._evaluate_forces()
+        self._external_seen = self.external_force.copy()
 
     # ------------------------------------------------------------------ running
     def run(self, steps: int | None = None, *, until=None, max_steps: int | None = None,
@@ -264,29 +379,15 @@ class Simulation:
         (at most ``check_every`` steps before the failure).
         """
         total = total_steps(steps, max_steps, max_time, check_every, self.dt)
-        return drive([self], self._advance, total, check_every, progress,
-                     stop=None if until is None else lambda at_check: until(self))
-
-    def _advance(self, nsteps: int) -> None:
-        """``nsteps`` steps of the engine, the state handed back; on an instability, back to
-        the state before them and SimulationUnstable."""
-        good = self.engine.snapshot(), self.step
-        completed, status = self.engine.advance(nsteps)
-        self.step += completed
-        if status != base.OK:
-            failed_at = self.step + 1
-            self.engine.restore(good[0])
-            self.step = good[1]
-            self.engine.pull(self.state, self.forces, self.torques)
-            raise SimulationUnstable(unstable_message(status, failed_at, self.step, self.dt, self.max_overlap))
-        self.engine.pull(self.state, self.forces, self.torques)
+        return drive([self], lambda nsteps: advance_guarded([(self.engine, [self])], nsteps), total, check_every,
+                     progress, stop=None if until is None else lambda at_check: until(self))
 
     # ------------------------------------------------------------------ observables
     def observables(self) -> dict:
         """Energies [J], contact statistics and the wall force [N] at the present step."""
         return {"step": self.step, "time": self.time,
                 **base.observables(self.engine.accumulators(), self.engine.kinetic_energies()),
-                "work_prescribed": self.group_work(self.state.immobile)}
+                "work_prescribed": self.group_work(self._state.unread("prescribed"))}
 
     def group_force(self, select) -> np.ndarray:
         """(3,) [N] the force on the selected grains (a boolean mask or indices) at the last
@@ -298,8 +399,19 @@ class Simulation:
         """The work [J] the selected prescribed (immobile) grains have done on the rest since
         step 0: −Σ v_i · ∫ F_i dt, F_i the force on grain i and v_i its constant velocity
         (mobile grains count 0)."""
-        impulses = self.engine.impulses()[select]
-        return -float(np.sum(self.state.velocities[select] * impulses))
+        chosen = np.arange(len(self._forces))[select]
+        impulses = self.engine.impulses()[select] if len(chosen) else np.zeros((0, 3))
+        return -float(np.sum(self._prescribed_velocities(chosen) * impulses))
+
+    def _prescribed_velocities(self, chosen: np.ndarray) -> np.ndarray:
+        """state.velocities[chosen], copied from the engine only where it may differ: the
+        engine never changes the velocity of a prescribed grain (v + 0 · f), but for a −0.0
+        (which v + 0 turns into +0.0)."""
+        velocities = self._state.unread("velocities")[chosen]
+        if self._state.waiting() and (not np.all(self._state.unread("prescribed")[chosen])
+                                      or np.any(np.signbit(velocities) & (velocities == 0.0))):
+            velocities = self.state.velocities[chosen]
+        return velocities
 
     def contact_forces(self) -> tuple:
         """(i, j, r_ij [m], F_ij [N]) of every contact of the last force evaluation: grain
@@ -416,13 +528,37 @@ def total_steps(steps, max_steps, max_time, check_every, dt: float) -> int:
     return max(0, min(caps))
 
 
+def advance_guarded(groups: list, nsteps: int, who=None) -> None:
+    """Advance each engine of ``groups``, a list of (engine, the Simulations it steps: one,
+    or an ensemble's members sharing it), ``nsteps`` steps, in turn; their states are
+    copied back when read (Simulation.state).  On an instability of any, every group is
+    back where it started (its engine's snapshot) and SimulationUnstable says when, prefixed
+    with ``who(members)`` of the group that failed if given."""
+    good = [(engine.snapshot(), [m.step for m in members]) for engine, members in groups]
+    for engine, members in groups:
+        completed, status = engine.advance(nsteps)
+        for m in members:
+            m.step += completed
+            m._moved()
+        if status != base.OK:
+            failed_at = members[0].step + 1
+            for (snap, steps), (back, restored) in zip(good, groups):
+                back.restore(snap)
+                for m, step in zip(restored, steps):
+                    m.step = step
+                    m._moved()
+            first = groups[0][1][0]
+            message = unstable_message(status, failed_at, good[0][1][0], first.dt, first.max_overlap)
+            raise SimulationUnstable(message if who is None else f"{who(members)}: {message}")
+
+
 def drive(members: list, advance, total: int, check_every: int, progress: bool, stop=None) -> int:
     """The run loop of one simulation or an ensemble's members: ``advance(n)`` moves every
     member n steps (and hands their states back), in pieces that end at every member's
     observer steps and check steps; ``stop(at_check)`` (at_check: the members now at a
     check step) ends the run early.  Returns the steps done."""
     for m in members:
-        m._sync_in()
+        m.sync()
     bar = _progress_bar(total, members[0].dt) if progress else None
     done = 0
     try:

@@ -65,6 +65,15 @@ class Engine(abc.ABC):
 
     name: str = ""
     rebuilds: int = 0  # neighbour-list builds so far
+    packs_bodies: bool = False  # whether ensemble() packs several bodies into one engine
+
+    @classmethod
+    def ensemble(cls, members, *, dt: float, skin: float, max_overlap: float,
+                 rebuild_every_step: bool = False) -> "Engine":
+        """One engine for several independent bodies (an engine with ``packs_bodies``):
+        ``members`` are tuples (state, forces, torques, external_force, params, checkpoint
+        dict or None); its per-body methods take the body's index (``body=``)."""
+        raise NotImplementedError(f"the {cls.name} engine runs one body per engine (adem.Ensemble takes turns)")
 
     @abc.abstractmethod
     def advance(self, nsteps: int) -> tuple[int, int]:

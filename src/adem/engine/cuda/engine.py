@@ -95,6 +95,7 @@ class CudaEngine(Engine):
     continued checkpoint's own otherwise, else none)."""
 
     name = "cuda"
+    packs_bodies = True
 
     def __init__(self, state: State, forces, torques, external_force, params, *, dt: float, skin: float,
                  max_overlap: float, rebuild_every_step: bool = False, checkpoint: dict | None = None,
@@ -152,6 +153,7 @@ class CudaEngine(Engine):
         self._version = 0
         self._reduced = None
         self._hosted = None
+        self._order_now = None  # _order(), until the device order changes (rebuild, upload, restore)
         # the per-grain accumulators (kernels.py) and the impulses of the prescribed grains
         # [N s], kept when take_up uploads a changed state
         self._part = self._to_device(np.zeros((k.N_PART, self.n)))
@@ -247,6 +249,7 @@ class CudaEngine(Engine):
         ints[k.BODY], ints[k.IMMOBILE], ints[k.ORDER] = self._body_of, immobile, np.arange(self.n)
         self._ints = self._to_device(ints)
         self._images = self._to_device(seen["images"].T)
+        self._order_now = None
         self._changed()
 
     def _changed(self) -> None:
@@ -263,8 +266,7 @@ class CudaEngine(Engine):
             g = self._to_host(self._g[:k.T + 3])
             self._hosted = (self._version, {"x": g[k.X:k.X + 3], "v": g[k.V:k.V + 3], "w": g[k.W:k.W + 3],
                                             "f": g[k.F:k.F + 3], "t": g[k.T:k.T + 3],
-                                            "images": self._to_host(self._images),
-                                            "order": self._to_host(self._ints[k.ORDER]).astype(np.int64)})
+                                            "images": self._to_host(self._images), "order": self._order()})
         return self._hosted[1]
 
     def pull(self, state: State, forces, torques, body: int = 0) -> None:
@@ -360,10 +362,14 @@ class CudaEngine(Engine):
         for name, new in spare.items():
             self._buffers[f"{name} spare"] = getattr(self, name)
             setattr(self, name, new)
+        self._order_now = None
 
     def _order(self) -> np.ndarray:
-        """(N,) the users' index (states concatenated) of every device grain."""
-        return self._host()["order"]
+        """(N,) the users' index (states concatenated) of every device grain (copied once
+        after each change of the device order, not with every state)."""
+        if self._order_now is None:
+            self._order_now = self._to_host(self._ints[k.ORDER]).astype(np.int64)
+        return self._order_now
 
     def _buffer(self, name: str, shape: tuple, dtype):
         """A device array of the rebuilds, kept for the next one while its shape holds
@@ -592,6 +598,7 @@ class CudaEngine(Engine):
     def restore(self, snap: dict) -> None:
         for name in self._DEVICE_STATE:
             setattr(self, name, snap[name])
+        self._order_now = None
         self.rebuilds, self.slots, self._filled = snap["rebuilds"], snap["slots"], snap["filled"]
         self._pair_out = self._buffer("pair_out", (k.PAIR_ROWS, self.slots, self.n), np.float64)
         self._frame[:] = snap["frame"]
