@@ -90,7 +90,7 @@ def test_the_prescribed_work_is_the_same_whether_the_state_was_read_or_not():
     piston's velocity with a −0.0 component (which the engine turns into +0.0) included."""
     def piston(velocity):
         state = colliding_pair(0.0)
-        state.positions[1] = state.positions[0] + [1e-9, 0.0, 2 * R - 2e-9]
+        state.positions[1] = state.positions[0] + [-1e-9, 0.0, 2 * R - 2e-9]
         state.velocities[:] = 0.0
         state.velocities[1] = velocity
         state.prescribed[1] = True
