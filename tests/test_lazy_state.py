@@ -90,13 +90,13 @@ def test_the_prescribed_work_is_the_same_whether_the_state_was_read_or_not():
     piston's velocity with a −0.0 component (which the engine turns into +0.0) included."""
     def piston(velocity):
         state = colliding_pair(0.0)
-        state.positions[1] = state.positions[0] + [-1e-9, 0.0, 2 * R - 2e-9]
+        state.positions[1] = state.positions[0] + [1e-9, 0.0, 2 * R - 2e-9]
         state.velocities[:] = 0.0
         state.velocities[1] = velocity
         state.prescribed[1] = True
         return adem.Simulation(state, dt=DT, threads=1)
 
-    for velocity in ([0.0, 0.0, 0.02], [-0.0, 0.0, 0.02], [-0.0, 0.0, -0.0]):
+    for velocity in ([0.0, 0.0, 0.02], [-0.0, 0.0, 0.02], [-0.0, -0.0, -0.0]):
         read, unread = piston(velocity), piston(velocity)
         works = []
         read.attach(lambda s: (s.state.velocities, works.append(s.observables()["work_prescribed"])), every=10)
