@@ -404,14 +404,13 @@ class Simulation:
         return -float(np.sum(self._prescribed_velocities(chosen) * impulses))
 
     def _prescribed_velocities(self, chosen: np.ndarray) -> np.ndarray:
-        """state.velocities[chosen], copied from the engine only where it may differ: the
-        engine never changes the velocity of a prescribed grain (v + 0 · f), but for a −0.0
-        (which v + 0 turns into +0.0)."""
-        velocities = self._state.unread("velocities")[chosen]
-        if self._state.waiting() and (not np.all(self._state.unread("prescribed")[chosen])
-                                      or np.any(np.signbit(velocities) & (velocities == 0.0))):
-            velocities = self.state.velocities[chosen]
-        return velocities
+        """state.velocities[chosen], copied from the engine only if a mobile grain is chosen:
+        the engine never changes a prescribed grain's velocity (v + 0 · f) but for the sign
+        of a zero (−0.0 + 0.0 = +0.0), which group_work's sum does not see (NumPy's sum of
+        zeros is +0.0, whatever their signs; tests/test_lazy_state.py checks it)."""
+        if self._state.waiting() and not np.all(self._state.unread("prescribed")[chosen]):
+            return self.state.velocities[chosen]
+        return self._state.unread("velocities")[chosen]
 
     def contact_forces(self) -> tuple:
         """(i, j, r_ij [m], F_ij [N]) of every contact of the last force evaluation: grain
