@@ -116,3 +116,26 @@ def test_a_packed_member_changes_its_own_box_rates_only():
     assert np.array_equal(sims[1].strain_rate, (-1e4, 0.0, 2e4))
     shared = sims[0].engine._shared
     assert np.all(shared._frame[0, 3:6] == 0.0) and np.array_equal(shared._frame[1, 3:6], (-1e4, 0.0, 2e4))
+
+
+@pytest.mark.parametrize("backend", ["cpu", "cuda"])
+def test_an_unstable_member_stops_the_ensemble_with_every_member_back_at_its_last_good_step(backend):
+    """A pair shot together at 3000 m/s overlaps beyond 0.5 R within a few steps: the
+    ensemble's run raises, naming the member (on the GPU: a member), and every member is
+    back where the failed piece started, as a lone Simulation would be."""
+    if backend == "cuda":
+        pytest.importorskip("numba_cuda")
+    kw = {"threads": 1} if backend == "cpu" else {}
+    calm = adem.Simulation(colliding_pair(0.8, 0.5), dt=DT, backend=backend, **kw)
+    shot = adem.Simulation(colliding_pair(3000.0, approach_steps=3.5), dt=DT, backend=backend, **kw)
+    ensemble = adem.Ensemble([calm, shot])
+    ensemble.run(2)
+    before = [{name: getattr(m.state, name).copy() for name in ("positions", "velocities")} for m in (calm, shot)]
+    with pytest.raises(adem.SimulationUnstable) as info:
+        ensemble.run(100, check_every=50)
+    who = "ensemble member 1: " if backend == "cpu" else "a member of the ensemble: "
+    assert str(info.value).startswith(who) and "restored to step 2" in str(info.value)
+    assert calm.step == shot.step == 2
+    for m, saved in zip((calm, shot), before):
+        for name, value in saved.items():
+            assert np.array_equal(getattr(m.state, name), value), name
