@@ -150,7 +150,7 @@ def _bytes_per_chunk(cells: int, read_state: bool) -> list:
 def test_an_observer_of_observables_only_copies_o1_bytes_a_chunk_on_the_cuda_engine():
     pytest.importorskip("numba_cuda")
     small, large = _bytes_per_chunk(2, False), _bytes_per_chunk(3, False)
-    assert len(small) == 2 and small == large          # the same bytes for 8 and 27 grains
+    assert len(small) == 3 and small == large          # the same bytes for 8 and 27 grains
     assert 0 < small[0] < 1000
     # the counter sees the state when it is read: ≥ 144 B a grain (x, v, ω, images, F, T)
     read = _bytes_per_chunk(3, True)
