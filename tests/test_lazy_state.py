@@ -59,17 +59,33 @@ def test_a_state_held_across_runs_is_current_and_changes_to_it_are_taken_up():
     assert not np.array_equal(untouched.state.positions, sim.state.positions)
 
 
-def test_an_array_taken_out_before_a_run_cannot_be_written_until_the_state_is_read():
+def test_an_array_taken_out_before_a_run_is_current_when_the_run_returns():
+    sim, fresh = _pair(), _pair()
+    x, f = sim.state.positions, sim.forces
+    sim.run(10)
+    fresh.run(10)
+    assert np.array_equal(x, fresh.state.positions) and np.array_equal(f, fresh.forces)
+    assert x.flags.writeable and f.flags.writeable
+
+
+def test_an_array_taken_out_before_a_run_cannot_be_written_in_an_observer_until_the_state_is_read():
     sim = _pair()
     x = sim.state.positions
     f = sim.forces
+    seen = []
+
+    def observe(s):
+        with pytest.raises(ValueError, match="read-only"):
+            x[0, 0] = 0.0
+        with pytest.raises(ValueError, match="read-only"):
+            f[0, 0] = 0.0
+        assert s.state.positions is x   # reading sim.state brings the same arrays up to date
+        x[0, 0] += 0.0                  # and makes them writable again
+        seen.append(s.step)
+
+    sim.attach(observe, every=5)
     sim.run(10)
-    with pytest.raises(ValueError, match="read-only"):
-        x[0, 0] = 0.0
-    with pytest.raises(ValueError, match="read-only"):
-        f[0, 0] = 0.0
-    assert sim.state.positions is x     # reading sim.state brings the same arrays up to date
-    x[0, 0] += 0.0                      # and makes them writable again
+    assert seen == [5, 10]
 
 
 def test_external_forces_changed_while_the_state_was_not_read_are_taken_up():
@@ -139,11 +155,14 @@ def _bytes_per_chunk(cells: int, read_state: bool) -> list:
         s.observables()
         counted.append(s.engine.stats["bytes to host"])
 
+    def observe_rebuilds(s):
+        rebuilds.append(s.rebuilds)
+
+    rebuilds = []
     sim.attach(observe, every=4)
-    sim.run(4)          # the first chunk ends the first run's set-up
-    rebuilds = sim.rebuilds
-    sim.run(12)
-    assert sim.rebuilds == rebuilds
+    sim.attach(observe_rebuilds, every=4)
+    sim.run(16)          # the first chunk ends the run's set-up; the chunks after it are compared
+    assert len(set(rebuilds)) == 1
     return np.diff(counted).tolist()
 
 

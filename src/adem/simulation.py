@@ -58,9 +58,9 @@ class _EngineState(State):
     """``Simulation.state``: a State that the engine brings up to date (positions,
     velocities, spins, images, box; with the forces and torques) when any of its attributes
     is first read or set after a run, so that a run copies nothing back that no one reads.
-    While it waits, all the arrays it holds are read-only: an array taken out before a run is
-    not brought up to date until ``sim.state`` is read again, and a write into it raises
-    rather than being lost.  Pickled (and copied) as a plain State."""
+    While it waits (in a run's observers), all the arrays it holds are read-only: an array
+    taken out before the run is not brought up to date until ``sim.state`` is read again,
+    and a write into it raises rather than being lost; the end of a run brings it up to date.  Pickled (and copied) as a plain State."""
 
     def __getattribute__(self, name):
         if name in _STATE_FIELDS:
@@ -142,9 +142,10 @@ class Simulation:
     class owns the state, the observers, save/load, the checks and the instability guard.
     ``state``, ``forces`` and ``torques`` are copied from the engine only when read after a
     run (an observer that reads only ``observables()`` copies no per-grain array): read
-    them through ``sim`` (``sim.state.positions``), as an array taken out before a run is
-    brought up to date only at the next reading of ``sim.state`` (until then it is
-    read-only, so that a write into it raises instead of being lost).
+    them through ``sim`` (``sim.state.positions``) in an observer: an array taken out before
+    the run is brought up to date only at the next reading of ``sim.state`` (until then it
+    is read-only, so that a write into it raises instead of being lost).  When run()
+    returns, every array of the state is current, held ones included.
     """
 
     def __init__(self, state: State, material: Material | None = None, dt: float = 2.5e-11, *,
@@ -579,6 +580,8 @@ def drive(members: list, advance, total: int, check_every: int, progress: bool, 
     finally:
         if bar is not None:
             bar.close()
+        for m in members:  # every array of the state, held ones included, current when the run returns
+            _bring_up_to_date(m._state)
     return done
 
 
