@@ -30,30 +30,27 @@ def wrap_coordinate(c, length):
     return c, k
 
 
-def grid_shape(lengths, periodic, lo, hi, n, cell, cells_per_grain=2):
-    """Cells of at least ``cell`` [m] for n grains: per axis (x, y, z) their count, origin
-    and size [m] (NumPy arrays).  Along a periodic axis the cells tile [0, L) (size L / n_a;
-    a coordinate c lies in cell int(c / L · n_a)); along an open one they cover [lo, hi]
-    (cell int((c − origin) / size)), their number bounded to about ``cells_per_grain``
-    cells per grain (a dense table of cells then costs at most that much memory and time
-    when a body flies apart; beyond it the cells grow)."""
-    counts = np.ones(3, np.int64)
-    origin = np.zeros(3)
-    size = np.zeros(3)
-    extent = np.zeros(3)
+def grid_into(lengths, periodic, lo, hi, n, cell, cells_per_grain, counts, origin, size):
+    """Cells of at least ``cell`` [m] for n grains, written per axis (x, y, z) into counts
+    (int64), origin and size [m] (arrays of 3; no allocation, so that the CPU engine and the
+    CUDA kernels compile this one function).  Along a periodic axis the cells tile [0, L)
+    (size L / n_a; a coordinate c lies in cell int(c / L · n_a)); along an open one they
+    cover [lo, hi] (cell int((c − origin) / size)), their number bounded to about
+    ``cells_per_grain`` cells per grain (beyond it the cells grow); their product is taken
+    in floating point, so that a bound near 2^62 cannot overflow."""
     periodic_cells = 1
     for a in range(3):
+        origin[a] = 0.0
         if periodic[a]:
             counts[a] = max(1, int(lengths[a] / cell))
             size[a] = lengths[a] / counts[a]
             periodic_cells *= counts[a]
         else:
             origin[a] = lo[a]
-            extent[a] = hi[a] - lo[a]
-            counts[a] = max(1, int(extent[a] / cell))
+            counts[a] = max(1, int(min((hi[a] - lo[a]) / cell, 2.0 ** 62)))
     limit = max(1, cells_per_grain * n // periodic_cells + 1)
     open_axes = 0
-    open_cells = 1
+    open_cells = 1.0
     for a in range(3):
         if not periodic[a]:
             open_axes += 1
@@ -65,8 +62,7 @@ def grid_shape(lengths, periodic, lo, hi, n, cell, cells_per_grain=2):
                 counts[a] = limit if open_axes == 1 else max(1, int(counts[a] * scale))
     for a in range(3):
         if not periodic[a]:
-            size[a] = max(cell, extent[a] / counts[a] * (1.0 + 1e-12))
-    return counts, origin, size
+            size[a] = max(cell, (hi[a] - lo[a]) / counts[a] * (1.0 + 1e-12))
 
 
 def check_box(box, radius_max: float, skin: float) -> None:

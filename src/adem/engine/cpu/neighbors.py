@@ -21,10 +21,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..geometry import grid_shape, nearest_image, wrap_coordinate
+from ..geometry import grid_into, nearest_image, wrap_coordinate
 
 _nearest_image = njit(cache=True, inline="always")(nearest_image)
-_grid_shape = njit(cache=True)(grid_shape)
+_grid_into = njit(cache=True)(grid_into)
 _wrap_coordinate = njit(cache=True, inline="always")(wrap_coordinate)
 
 
@@ -53,7 +53,7 @@ def _axis_offsets(n, periodic):
 @njit(cache=True)
 def _grid(x, radius, lengths, periodic, skin):
     """Cells of at least 2 R_max + skin: per axis (x, y, z) their count, origin and size
-    (engine/geometry.grid_shape) over the grains' range."""
+    (engine/geometry.grid_into) over the grains' range."""
     lo = np.zeros(3)
     hi = np.zeros(3)
     for a in range(3):
@@ -61,7 +61,11 @@ def _grid(x, radius, lengths, periodic, skin):
             lo[a] = x[:, a].min()
             hi[a] = x[:, a].max()
     n = max(1, x.shape[0])
-    return _grid_shape(lengths, periodic, lo, hi, n, 2.0 * radius.max() + skin, max(2, 2 ** 62 // n))
+    counts = np.ones(3, np.int64)
+    origin = np.zeros(3)
+    size = np.zeros(3)
+    _grid_into(lengths, periodic, lo, hi, n, 2.0 * radius.max() + skin, max(2, 2 ** 62 // n), counts, origin, size)
+    return counts, origin, size
 
 
 DENSE_CELLS_PER_GRAIN = 4

@@ -33,7 +33,8 @@ from ...model.layout import MEMORY, N_MEMORY
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, WORK_BOX, Engine, saved_accumulators
 from ..cpu.kernels import FACTORS, LENGTHS, RATES, SCALES, new_frame, set_rates
-from ..geometry import box_with_lengths, check_box, grid_shape, shifts_in_lengths
+from ..cpu.neighbors import DENSE_CELLS_PER_GRAIN
+from ..geometry import box_with_lengths, check_box, shifts_in_lengths
 from . import kernels as k
 
 BATCH = 64          # steps launched before the host reads the status flags
@@ -138,7 +139,8 @@ class CudaEngine(Engine):
         self._consts = np.array([np.r_[b.params, -1.0 if rebuild_every_step else (0.5 * self.skin) ** 2]
                                  for b in self.bodies])
         self._limit2 = self._consts[:, k.LIMIT2]
-        self.stats = Counter()  # launches, kernel arguments, bytes to the host and back (_count)
+        self.stats = Counter()  # launches, kernel arguments, copies and bytes to the host and back (_count)
+        self._in_rebuild = False
         self.persistent = PERSISTENT  # a batch in one launch (kernels.steps) or three launches a step
         self._plans = {}              # the device plans of kernels.steps by their batch
         self._buffers = {}            # device arrays the rebuilds reuse (_buffer)
@@ -179,13 +181,20 @@ class CudaEngine(Engine):
         self.stats[f"launches {kernel.__name__}"] += 1
         kernel[shape](*args)
 
+    def _count(self, way: str, nbytes: int) -> None:
+        """A copy ``way`` ("to host", "to device") of nbytes in stats, and under "rebuild …"
+        too while a rebuild runs."""
+        for prefix in ("", "rebuild ") if self._in_rebuild else ("",):
+            self.stats[f"{prefix}copies {way}"] += 1
+            self.stats[f"{prefix}bytes {way}"] += nbytes
+
     def _to_device(self, a: np.ndarray):
         a = np.ascontiguousarray(a)
-        self.stats["bytes to device"] += a.nbytes
+        self._count("to device", a.nbytes)
         return cuda.to_device(a)
 
     def _to_host(self, d) -> np.ndarray:
-        self.stats["bytes to host"] += d.alloc_size  # a strided view copies the extent it spans
+        self._count("to host", d.alloc_size)  # a strided view copies the extent it spans
         return d.copy_to_host()
 
     def set_strain_rate(self, rates, body: int = 0) -> None:
@@ -247,6 +256,9 @@ class CudaEngine(Engine):
         ints[k.BODY], ints[k.IMMOBILE], ints[k.ORDER] = self._body_of, immobile, np.arange(self.n)
         self._ints = self._to_device(ints)
         self._images = self._to_device(seen["images"].T)
+        for body in self.bodies:  # (take_up may change the radii) each body's least cell [m]: 2 R_max + skin
+            body.r_max = float(seen["radii"][body.start:body.stop].max())
+        self._d_cell = self._to_device(np.array([2.0 * b.r_max + self.skin for b in self.bodies]))
         self._changed()
 
     def _changed(self) -> None:
@@ -297,55 +309,53 @@ class CudaEngine(Engine):
 
     # ------------------------------------------------------------------ the neighbour list
     def _rebuild(self, close: bool = True) -> None:
+        """Close the old list (close_pairs), wrap, bin into each body's cell grid (kernels.grid:
+        bounds and grid computed on the device), sort the grains by bucket, list the pairs.
+        Everything stays on the device but one int64 (the most partners a grain has: more
+        than the slots, and the slots grow and the list is made again); stats counts the
+        rebuild's copies under "rebuild ..." (a test asserts them)."""
         n = self.n
         shape = k.launch_shape(n)
+        self._in_rebuild = True
+        self.stats["rebuilds"] += 1
         if close:
             self._go(k.close_pairs, shape, n, self.dt, self._g, self._ints, self._d_frame, self._d_consts,
                      self._nbr, self._shifts, self._memory, self._part)
         for b, body in enumerate(self.bodies):
             check_box(self.box(b), body.r_max, self.skin)  # a shrinking box may have become too small
-        self._frame[:, SCALES:SCALES + 3] = 1.0
-        self._put_frame()
+        self._frame[:, SCALES:SCALES + 3] = 1.0  # (kernels.grid sets the device's)
         self._go(k.wrap, shape, n, self._g, self._images, self._ints, self._d_frame, self._d_periodic)
         nb = len(self.bodies)
-        d_lo = self._to_device(np.full((nb, 3), np.inf))
-        d_hi = self._to_device(np.full((nb, 3), -np.inf))
-        self._go(k.bounds, shape, n, self._g, self._ints, d_lo, d_hi)
-        lo, hi = self._to_host(d_lo), self._to_host(d_hi)
-        grid = np.zeros((nb, 4), np.int64)
-        fgrid = np.zeros((nb, 6))
-        first = 0
-        for b, body in enumerate(self.bodies):
-            counts, origin, size = grid_shape(self._lengths[b], body.box.periodic, lo[b], hi[b],
-                                              body.stop - body.start, 2.0 * body.r_max + self.skin)
-            grid[b] = (*counts, first)
-            fgrid[b] = (*origin, *size)
-            first += int(np.prod(counts))
-        d_grid, d_fgrid = self._to_device(grid), self._to_device(fgrid)
-        cell = self._buffer("cell", (n,), np.int64)
-        per_cell = self._zeroed_counts("per_cell", first)
-        self._go(k.bin_count, shape, n, self._g, self._ints, self._d_frame, self._d_periodic, d_grid, d_fgrid, cell,
+        grid = self._buffer("grid", (nb, k.GRID_COLUMNS), np.int64)
+        fgrid = self._buffer("fgrid", (nb, 6), np.float64)
+        self._go(k.grid, (nb, k.REDUCE_THREADS), self._d_offsets, self._g, self._d_frame, self._d_periodic,
+                 self._d_cell, grid, fgrid)
+        m = DENSE_CELLS_PER_GRAIN * n  # the buckets of all bodies (kernels.grid)
+        cell, key = self._buffer("cell", (n,), np.int64), self._buffer("key", (n,), np.int64)
+        per_cell = self._zeroed_counts("per_cell", m)
+        self._go(k.bin_count, shape, n, self._g, self._ints, self._d_frame, self._d_periodic, grid, fgrid, cell, key,
                  per_cell)
-        d_start = self._device_scan(per_cell, first)
-        items = self._buffer("items", (n,), np.int64)
-        self._go(k.bin_fill, shape, n, cell, d_start, self._zeroed_counts("fill", first), items)
-        self._go(k.bin_sort, k.launch_shape(first), first, d_start, items)
+        d_start = self._device_scan(per_cell, m)
+        items, keys = self._buffer("items", (n,), np.int64), self._buffer("keys", (n,), np.int64)
+        self._go(k.bin_fill, shape, n, cell, key, d_start, self._zeroed_counts("fill", m), items, keys)
+        self._go(k.bin_sort, k.launch_shape(m), m, d_start, items, keys)
         self._reorder(items)
         while True:
             self._nbr = self._buffer("nbr", (self.slots, n), np.int32)
             self._shifts = self._buffer("shifts", (3, self.slots, n), np.int8)
-            overflow = self._to_device(np.zeros(2, np.int64))
-            self._go(k.neighbours, shape, n, self._g, self._ints, self._d_frame, self._d_periodic, d_grid, d_fgrid,
-                     d_start, items, self.skin, self._nbr, self._shifts, overflow)
-            most, self._filled = (int(c) for c in self._to_host(overflow))
-            if most == 0:
+            most = self._zeroed_counts("most", 1)
+            self._go(k.neighbours, shape, n, self._g, self._ints, self._d_frame, self._d_periodic, grid, fgrid,
+                     d_start, items, keys, self.skin, self._nbr, self._shifts, most)
+            self._filled = int(self._to_host(most)[0])  # the one copy of a rebuild
+            if self._filled <= self.slots:
                 break
-            self.slots = _slots_for(most)
+            self.slots = _slots_for(self._filled)
         self._memory = self._buffer("memory", (N_MEMORY, self.slots, n), np.float32)
         self._go(k.zero_memory, shape, n, self._memory)
         self._pair_out = self._buffer("pair_out", (k.PAIR_ROWS, self.slots, n), np.float64)
         self._g[k.X_REF:k.X_REF + 3].copy_to_device(self._g[k.X:k.X + 3])
         self.rebuilds += 1
+        self._in_rebuild = False
         self._changed()
 
     def rebuild(self) -> None:
@@ -528,9 +538,11 @@ class CudaEngine(Engine):
         return max(1, min(self._steps_grid, k.launch_shape(self.n * max(self._filled, 1))[0])), k.THREADS
 
     def evaluate(self) -> int:
-        self._launch(("pairs", "evaluate_forces", "evaluate"))
-        ft = self._to_host(self._g[k.F:k.T + 3])
-        return int(np.sum(~np.isfinite(ft).all(axis=0)))
+        _, status = self._launch(("pairs", "evaluate_forces", "evaluate"))
+        if status == OK:  # the device's check (kernels._integrate): every force and torque finite
+            return 0      # (a raised overlap stops the batch before that check: count here)
+        h = self._host()
+        return int(np.sum(~np.isfinite(np.concatenate([h["f"], h["t"]])).all(axis=0)))
 
     def advance(self, nsteps: int) -> tuple[int, int]:
         done = 0

@@ -52,13 +52,16 @@ kinetic energies of the mobile grains when asked for (reduce).
 """
 from __future__ import annotations
 
+import math
+
 from numba import config, cuda
 
 from ...model import contact, law
 from ...model.layout import ACC, MEMORY, N_ACC, Memory, slots
 from ..base import NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
 from ..cpu.kernels import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES
-from ..geometry import nearest_image, wrap_coordinate
+from ..cpu.neighbors import DENSE_CELLS_PER_GRAIN
+from ..geometry import grid_into, nearest_image, wrap_coordinate
 from .compiling import KERNEL, STEPS_KERNEL, THREADS, no_contraction, signature
 
 # Numba's CUDA simulator runs every thread of a block as a Python thread: small blocks there
@@ -298,7 +301,8 @@ def _integrate(q, flags, i, dt, halves, g, ints, frame, consts):
     f dt to its IMPULSE [N s] instead) and the drift in the box ``frame`` of the new step
     (NEEDS_REBUILD raised if the grain is now more than √consts[body, LIMIT2] [m] from its
     place X_REF · S at the list's build, a limit2 < 0 raises it always, or if its body's
-    box has shrunk to S below the frame's rebuild scale; flags[FLAG, q])."""
+    box has shrunk to S below the frame's rebuild scale; UNSTABLE_NONFINITE instead if the
+    drift left a non-finite coordinate; flags[FLAG, q])."""
     g[LOAD, i] = g[LOAD_NEW, i]
     zero = 0.0  # x − x is 0 exactly for finite x, NaN for ±inf and NaN
     for k in range(3):
@@ -322,11 +326,15 @@ def _integrate(q, flags, i, dt, halves, g, ints, frame, consts):
                 g[IMPULSE + k, i] += g[F + k, i] * dt
             g[V + k, i] += g[F + k, i] * im
             g[W + k, i] += g[T + k, i] * ii
-            g[X + k, i] = g[X + k, i] * frame[b, FACTORS + k] + g[V + k, i] * dt
-            d = g[X + k, i] - g[X_REF + k, i] * frame[b, SCALES + k]
+            x = g[X + k, i] * frame[b, FACTORS + k] + g[V + k, i] * dt
+            g[X + k, i] = x
+            zero += x - x
+            d = x - g[X_REF + k, i] * frame[b, SCALES + k]
             d2 += d * d
             low = min(low, frame[b, SCALES + k])
-        if d2 > consts[b, LIMIT2] or low < frame[b, REBUILD_SCALE]:
+        if zero != 0.0:  # a non-finite position (before a rebuild could bin it)
+            cuda.atomic.max(flags, (FLAG, q), UNSTABLE_NONFINITE)
+        elif d2 > consts[b, LIMIT2] or low < frame[b, REBUILD_SCALE]:
             cuda.atomic.max(flags, (FLAG, q), NEEDS_REBUILD)
 
 
@@ -485,24 +493,82 @@ def wrap(n, g, images, ints, frame, periodic):
         images[k, i] += c
 
 
-@cuda.jit(**_OPTIONS)
-def bounds(n, g, ints, lo, hi):
-    """Lowest and highest coordinate per body and axis (atomic min / max: exact in any order)."""
-    i = cuda.grid(1)
-    if i < n:
-        b = ints[BODY, i]
-        for k in range(3):
-            cuda.atomic.min(lo, (b, k), g[X + k, i])
-            cuda.atomic.max(hi, (b, k), g[X + k, i])
+# the columns of ``grid`` (int64, per body; kernels.grid writes them): the cells along x,
+# y, z, the body's first bucket, its number of buckets and the multipliers of a cell's y
+# and z index in its bucket (_bucket); ``fgrid`` (float64): the cells' origin (3) and size (3) [m]
+GRID_NX, GRID_FIRST, GRID_BUCKETS, GRID_MULT_Y, GRID_MULT_Z = 0, 3, 4, 5, 6
+GRID_COLUMNS = 7
+# a hashed body's bucket multipliers over its bucket count: the R2 sequence's (a rank-1
+# lattice that spreads neighbouring rows of cells over the table)
+_R2_Y, _R2_Z = 0.7548776662466927, 0.5698402909980532
+_grid_into = cuda.jit(device=True)(grid_into)
+
+
+@cuda.jit(**_REDUCE_OPTIONS)
+def grid(offsets, g, frame, periodic, cell, counts, fgrid):
+    """Each body's cell grid, one block a body: the lowest and highest coordinate of its
+    grains (a tree reduction, the same at every call), then (thread 0) its cells of at least
+    cell[b] [m] (geometry.grid_into, at full resolution along open axes as the CPU engine's
+    neighbors._grid) and its bucket table (columns GRID_*): every cell its own bucket, in
+    z-major order, if the grid has at most DENSE_CELLS_PER_GRAIN cells a grain, else that
+    many buckets a grain, which the cells share by _bucket (spatial hashing: the table, and
+    so the memory, bounded by the grains, not the box).  Body b's buckets start at
+    DENSE_CELLS_PER_GRAIN · offsets[b].  The scale factors of the box since the list's
+    build (frame's SCALES) are set to 1."""
+    b = cuda.blockIdx.x
+    tid = cuda.threadIdx.x
+    lo_s = cuda.shared.array((3, REDUCE_THREADS), dtype="float64")
+    hi_s = cuda.shared.array((3, REDUCE_THREADS), dtype="float64")
+    for a in range(3):
+        lo = math.inf
+        hi = -math.inf
+        for i in range(offsets[b] + tid, offsets[b + 1], REDUCE_THREADS):
+            lo = min(lo, g[X + a, i])
+            hi = max(hi, g[X + a, i])
+        lo_s[a, tid] = lo
+        hi_s[a, tid] = hi
+    cuda.syncthreads()
+    half = REDUCE_THREADS // 2
+    while half > 0:
+        if tid < half:
+            for a in range(3):
+                lo_s[a, tid] = min(lo_s[a, tid], lo_s[a, tid + half])
+                hi_s[a, tid] = max(hi_s[a, tid], hi_s[a, tid + half])
+        cuda.syncthreads()
+        half //= 2
+    if tid != 0:
+        return
+    n = offsets[b + 1] - offsets[b]
+    lo = cuda.local.array(3, dtype="float64")
+    hi = cuda.local.array(3, dtype="float64")
+    for a in range(3):
+        lo[a] = lo_s[a, 0]
+        hi[a] = hi_s[a, 0]
+        frame[b, SCALES + a] = 1.0
+    nn = max(1, n)
+    _grid_into(frame[b, LENGTHS:LENGTHS + 3], periodic[b], lo, hi, nn, cell[b], max(2, 2 ** 62 // nn),
+               counts[b, GRID_NX:GRID_NX + 3], fgrid[b, 0:3], fgrid[b, 3:6])
+    nx = counts[b, GRID_NX]
+    ny = counts[b, GRID_NX + 1]
+    buckets = DENSE_CELLS_PER_GRAIN * nn
+    counts[b, GRID_FIRST] = DENSE_CELLS_PER_GRAIN * offsets[b]
+    if float(nx) * float(ny) * float(counts[b, GRID_NX + 2]) <= buckets:  # dense: bucket = cell
+        counts[b, GRID_BUCKETS] = nx * ny * counts[b, GRID_NX + 2]
+        counts[b, GRID_MULT_Y] = nx
+        counts[b, GRID_MULT_Z] = nx * ny
+    else:
+        buckets = min(buckets, 2 ** 31 - 1)
+        counts[b, GRID_BUCKETS] = buckets
+        counts[b, GRID_MULT_Y] = int(_R2_Y * buckets)
+        counts[b, GRID_MULT_Z] = int(_R2_Z * buckets)
 
 
 @cuda.jit(device=True)
 def _cell_of(c, k, b, frame, periodic, counts, fgrid):
-    """The cell along axis k of coordinate c in body b's grid: counts[b] = (nx, ny, nz,
-    first cell), fgrid[b] = (origin (3), size (3)) [m]."""
+    """The cell along axis k of coordinate c in body b's grid (counts, fgrid: kernels.grid's)."""
     if periodic[b, k] != 0:
-        return min(int(c / frame[b, LENGTHS + k] * counts[b, k]), counts[b, k] - 1)
-    return min(int((c - fgrid[b, k]) / fgrid[b, 3 + k]), counts[b, k] - 1)
+        return max(0, min(int(c / frame[b, LENGTHS + k] * counts[b, GRID_NX + k]), counts[b, GRID_NX + k] - 1))
+    return max(0, min(int((c - fgrid[b, k]) / fgrid[b, 3 + k]), counts[b, GRID_NX + k] - 1))
 
 
 @cuda.jit(device=True)
@@ -512,17 +578,33 @@ def _cell(g, i, b, frame, periodic, counts, fgrid):
             _cell_of(g[X + 2, i], 2, b, frame, periodic, counts, fgrid))
 
 
+@cuda.jit(device=True)
+def _key(ix, iy, iz, b, counts):
+    """Cell (ix, iy, iz)'s z-major index in body b's grid (< 2^62: grid_into's bound)."""
+    return (iz * counts[b, GRID_NX + 1] + iy) * counts[b, GRID_NX] + ix
+
+
+@cuda.jit(device=True)
+def _bucket(ix, iy, iz, b, counts):
+    """Cell (ix, iy, iz)'s bucket: the body's first + (ix + m_y iy + m_z iz) mod its
+    buckets (in a dense grid the cell's z-major index itself); exact in int64, the
+    buckets being fewer than 2^31."""
+    m = counts[b, GRID_BUCKETS]
+    h = (ix % m + (counts[b, GRID_MULT_Y] * (iy % m)) % m + (counts[b, GRID_MULT_Z] * (iz % m)) % m) % m
+    return counts[b, GRID_FIRST] + h
+
+
 @cuda.jit(**_OPTIONS)
-def bin_count(n, g, ints, frame, periodic, counts, fgrid, cell, per_cell):
-    """Each grain's cell (z-major within its body, bodies one after another) and the
-    number of grains per cell."""
+def bin_count(n, g, ints, frame, periodic, counts, fgrid, cell, key, per_cell):
+    """Each grain's bucket (cell) and cell index (key), and the number of grains per bucket."""
     i = cuda.grid(1)
     if i >= n:
         return
     b = ints[BODY, i]
     ix, iy, iz = _cell(g, i, b, frame, periodic, counts, fgrid)
-    c = counts[b, 3] + (iz * counts[b, 1] + iy) * counts[b, 0] + ix
+    c = _bucket(ix, iy, iz, b, counts)
     cell[i] = c
+    key[i] = _key(ix, iy, iz, b, counts)
     cuda.atomic.add(per_cell, c, 1)
 
 
@@ -579,28 +661,35 @@ def add_offsets(m, tile, start, offsets):
 
 
 @cuda.jit(**_OPTIONS)
-def bin_fill(n, cell, start, fill, items):
-    """Grains into their cells' slots (in any order; bin_sort orders each cell)."""
+def bin_fill(n, cell, key, start, fill, items, keys):
+    """Grains into their buckets' slots (in any order; bin_sort orders each bucket), with
+    their cells' indices into ``keys`` alongside."""
     i = cuda.grid(1)
     if i < n:
         c = cell[i]
-        items[start[c] + cuda.atomic.add(fill, c, 1)] = i
+        a = start[c] + cuda.atomic.add(fill, c, 1)
+        items[a] = i
+        keys[a] = key[i]
 
 
 @cuda.jit(**_OPTIONS)
-def bin_sort(n_cells, start, items):
-    """Each cell's grains in ascending index (insertion sort: cells hold a few grains),
-    so that the neighbour list does not depend on the order of bin_fill's atomics."""
+def bin_sort(n_cells, start, items, keys):
+    """Each bucket's grains in ascending index (insertion sort: buckets hold a few grains),
+    keys alongside, so that the neighbour list does not depend on the order of bin_fill's
+    atomics."""
     c = cuda.grid(1)
     if c >= n_cells:
         return
     for a in range(start[c] + 1, start[c + 1]):
-        key = items[a]
+        item = items[a]
+        cell_key = keys[a]
         k = a - 1
-        while k >= start[c] and items[k] > key:
+        while k >= start[c] and items[k] > item:
             items[k + 1] = items[k]
+            keys[k + 1] = keys[k]
             k -= 1
-        items[k + 1] = key
+        items[k + 1] = item
+        keys[k + 1] = cell_key
 
 
 @cuda.jit(device=True)
@@ -621,18 +710,19 @@ def _neighbour_cell(i, o, n, periodic):
 
 
 @cuda.jit(**_OPTIONS)
-def neighbours(n, g, ints, frame, periodic, counts, fgrid, start, items, skin, nbr, shifts, overflow):
+def neighbours(n, g, ints, frame, periodic, counts, fgrid, start, items, keys, skin, nbr, shifts, most):
     """Every grain's partners within R_i + R_j + skin (both grains immobile: left out), in
-    the CPU engine's cell order (z, x, y offsets) and ascending index within a cell, with
-    j's periodic shifts in box lengths; a grain with more partners than slots raises
-    ``overflow[0]`` to its count; overflow[1]: the most slots a grain fills."""
+    the CPU engine's cell order (z, x, y offsets) and ascending index within a cell (the
+    grains of a neighbour cell's bucket whose ``keys`` is that cell's), with j's periodic
+    shifts in box lengths; most[0] raised to the most partners a grain has (more than the
+    slots: the list is incomplete, the host grows the slots and calls again)."""
     i = cuda.grid(1)
     if i >= n:
         return
     b = ints[BODY, i]
-    nx = counts[b, 0]
-    ny = counts[b, 1]
-    nz = counts[b, 2]
+    nx = counts[b, GRID_NX]
+    ny = counts[b, GRID_NX + 1]
+    nz = counts[b, GRID_NX + 2]
     px = periodic[b, 0] != 0
     py = periodic[b, 1] != 0
     pz = periodic[b, 2] != 0
@@ -655,10 +745,11 @@ def neighbours(n, g, ints, frame, periodic, counts, fgrid, start, items, skin, n
                 jy = _neighbour_cell(iy, oy, ny, py)
                 if jy < 0:
                     continue
-                cc = counts[b, 3] + (jz * ny + jy) * nx + jx
+                cc = _bucket(jx, jy, jz, b, counts)
+                wanted = _key(jx, jy, jz, b, counts)
                 for a in range(start[cc], start[cc + 1]):
                     j = items[a]
-                    if j == i or (fixed and ints[IMMOBILE, j] != 0):
+                    if keys[a] != wanted or j == i or (fixed and ints[IMMOBILE, j] != 0):
                         continue
                     dx = g[X, j] - g[X, i]
                     dy = g[X + 1, j] - g[X + 1, i]
@@ -681,9 +772,7 @@ def neighbours(n, g, ints, frame, periodic, counts, fgrid, start, items, skin, n
                             shifts[2, count, i] = sz
                         count += 1
     ints[NCOUNT, i] = min(count, slots)
-    cuda.atomic.max(overflow, 1, min(count, slots))
-    if count > slots:
-        cuda.atomic.max(overflow, 0, count)
+    cuda.atomic.max(most, 0, count)
 
 
 # ---------------------------------------------------------------------- argument types
@@ -699,14 +788,14 @@ SIGNATURES = {
     "kinetic": signature("i8 f8[,] f8[,]"),
     "reduce": signature("i8[] f8[,] f8[,]"),
     "wrap": signature("i8 f8[,] i8[,] i4[,] f8[,] u1[,]"),
-    "bounds": signature("i8 f8[,] i4[,] f8[,] f8[,]"),
-    "bin_count": signature("i8 f8[,] i4[,] f8[,] u1[,] i8[,] f8[,] i8[] i8[]"),
+    "grid": signature("i8[] f8[,] f8[,] u1[,] f8[] i8[,] f8[,]"),
+    "bin_count": signature("i8 f8[,] i4[,] f8[,] u1[,] i8[,] f8[,] i8[] i8[] i8[]"),
     "zero_memory": signature("i8 f4[,,]"),
     "zero_counts": signature("i8 i8[]"),
     "reorder": signature("i8 i8[] f8[,] f8[,] i4[,] i4[,] i8[,] i8[,] f8[,] f8[,]"),
     "scan_tiles": signature("i8 i8[] i8[] i8[]"),
     "add_offsets": signature("i8 i8 i8[] i8[]"),
-    "bin_fill": signature("i8 i8[] i8[] i8[] i8[]"),
-    "bin_sort": signature("i8 i8[] i8[]"),
-    "neighbours": signature("i8 f8[,] i4[,] f8[,] u1[,] i8[,] f8[,] i8[] i8[] f8 i4[,] i1[,,] i8[]"),
+    "bin_fill": signature("i8 i8[] i8[] i8[] i8[] i8[] i8[]"),
+    "bin_sort": signature("i8 i8[] i8[] i8[]"),
+    "neighbours": signature("i8 f8[,] i4[,] f8[,] u1[,] i8[,] f8[,] i8[] i8[] i8[] f8 i4[,] i1[,,] i8[]"),
 }
