@@ -21,9 +21,10 @@ Each timing runs a warm-up (compilation, first rebuilds), then steps sized to it
 ``--seconds`` (the whole script's time budget, building and compiling aside); the GPU is
 synchronised by the engine's status read at the end of every batch and by handing the
 state back.  Each CUDA row also prints what the engine counted over its timed run
-(CudaEngine.stats): kernel launches and kernel arguments per step, and the bytes copied
+(CudaEngine.stats): kernel launches and kernel arguments per step, the bytes copied
 to the host and to the device per run call (one call: the chunk between two observer or
-check calls).  Output is flushed line by line, so a run cut short still shows its rows.
+check calls), per neighbour-list build its launches and bytes each way, and (single
+bodies) the wall time of one rebuild on its own (5 after a warm one, synchronised).  Output is flushed line by line, so a run cut short still shows its rows.
 """
 from __future__ import annotations
 
@@ -85,11 +86,15 @@ def _timed(run, n_grains: int, seconds: float, warmup: int, min_steps: int, engi
            "steps_per_s": steps / wall, "grain_steps_per_s": n_grains * steps / wall}
     if engine is not None:
         delta = {key: value - before.get(key, 0) for key, value in engine.stats.items()}
+        rebuilds = delta.get("rebuilds", 0)
         out.update(launches_per_step=delta.get("launches", 0) / steps,
                    arguments_per_step=delta.get("arguments", 0) / steps,
                    bytes_to_host_per_call=delta.get("bytes to host", 0),
                    bytes_to_device_per_call=delta.get("bytes to device", 0),
-                   rebuilds_in_timed_call=sum(v for key, v in delta.items() if key == "launches neighbours"))
+                   rebuilds_in_timed_call=rebuilds,
+                   bytes_to_host_per_rebuild=delta.get("rebuild bytes to host", 0) / max(rebuilds, 1),
+                   bytes_to_device_per_rebuild=delta.get("rebuild bytes to device", 0) / max(rebuilds, 1),
+                   launches_per_rebuild=delta.get("rebuild launches", 0) / max(rebuilds, 1))
     return out
 
 
@@ -99,7 +104,10 @@ def traffic(r: dict) -> str:
         return ""
     return (f"  {r['launches_per_step']:.3g} launches and {r['arguments_per_step']:.3g} kernel arguments a step; "
             f"{r['bytes_to_host_per_call']} B to the host, {r['bytes_to_device_per_call']} B to the device in the "
-            f"timed call of {r['steps']} steps ({r['rebuilds_in_timed_call']} neighbour-list builds)")
+            f"timed call of {r['steps']} steps ({r['rebuilds_in_timed_call']} neighbour-list builds, each "
+            f"{r['launches_per_rebuild']:.3g} launches, {r['bytes_to_host_per_rebuild']:.3g} B to the host and "
+            f"{r['bytes_to_device_per_rebuild']:.3g} B to the device)"
+            + (f"; a rebuild alone {r['rebuild_seconds'] * 1e3:.3g} ms" if "rebuild_seconds" in r else ""))
 
 
 def time_single(state: adem.State, backend: str, seconds: float, warmup: int, threads: int | None = None,
@@ -117,7 +125,22 @@ def time_single(state: adem.State, backend: str, seconds: float, warmup: int, th
     out.update(backend=backend, threads=threads, setup_seconds=setup, rebuilds=sim.rebuilds)
     if engine is not None:
         out["persistent"] = bool(engine.persistent and engine._steps_shape() is not None)
+        out["rebuild_seconds"] = time_rebuilds(engine)
     return out
+
+
+def time_rebuilds(engine, repeats: int = 5) -> float:
+    """The mean wall time [s] of one neighbour-list rebuild (CudaEngine.rebuild: close,
+    wrap, grid, bin, sort, reorder, list, zero), the device synchronised after them."""
+    from numba import cuda
+
+    engine.rebuild()  # warm
+    cuda.synchronize()
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        engine.rebuild()
+    cuda.synchronize()
+    return (time.perf_counter() - t0) / repeats
 
 
 def time_ensemble(states, seconds: float, warmup: int) -> dict:

@@ -30,14 +30,17 @@ def wrap_coordinate(c, length):
     return c, k
 
 
+MOST_CELLS = 2.0 ** 62  # cells along an axis at most (and, with grid_into's bound, in a grid)
+
+
 def grid_into(lengths, periodic, lo, hi, n, cell, cells_per_grain, counts, origin, size):
     """Cells of at least ``cell`` [m] for n grains, written per axis (x, y, z) into counts
     (int64), origin and size [m] (arrays of 3; no allocation, so that the CPU engine and the
     CUDA kernels compile this one function).  Along a periodic axis the cells tile [0, L)
     (size L / n_a; a coordinate c lies in cell int(c / L · n_a)); along an open one they
     cover [lo, hi] (cell int((c − origin) / size)), their number bounded to about
-    ``cells_per_grain`` cells per grain (beyond it the cells grow); their product is taken
-    in floating point, so that a bound near 2^62 cannot overflow."""
+    ``cells_per_grain`` cells per grain (beyond it their counts are halved until it holds);
+    their product is taken in floating point, so that a bound near 2^62 cannot overflow."""
     periodic_cells = 1
     for a in range(3):
         origin[a] = 0.0
@@ -47,19 +50,18 @@ def grid_into(lengths, periodic, lo, hi, n, cell, cells_per_grain, counts, origi
             periodic_cells *= counts[a]
         else:
             origin[a] = lo[a]
-            counts[a] = max(1, int(min((hi[a] - lo[a]) / cell, 2.0 ** 62)))
+            counts[a] = max(1, int(min((hi[a] - lo[a]) / cell, MOST_CELLS)))
     limit = max(1, cells_per_grain * n // periodic_cells + 1)
-    open_axes = 0
     open_cells = 1.0
     for a in range(3):
         if not periodic[a]:
-            open_axes += 1
             open_cells *= counts[a]
-    if open_cells > limit:
-        scale = (limit / open_cells) ** (1.0 / open_axes)
+    while open_cells > limit:  # (no pow: libdevice's fuses multiply-adds, compiling.py)
+        open_cells = 1.0
         for a in range(3):
             if not periodic[a]:
-                counts[a] = limit if open_axes == 1 else max(1, int(counts[a] * scale))
+                counts[a] = max(1, (counts[a] + 1) // 2)
+                open_cells *= counts[a]
     for a in range(3):
         if not periodic[a]:
             size[a] = max(cell, (hi[a] - lo[a]) / counts[a] * (1.0 + 1e-12))

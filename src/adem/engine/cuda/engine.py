@@ -9,7 +9,8 @@ kernel with a grid-wide sync between phases) or three kernels a step (pairs, the
 law one thread a slot; forces, the sums per grain; then the end of that step and the start
 of the next), with the same bits; the host reads one small status array per batch, so a
 neighbour rebuild or an instability stops the batch's remaining phases on the device.  ``stats`` counts the
-launches, their arguments and the bytes copied each way (bench_gpu.py prints them).
+launches, their arguments and the copies and bytes each way, and those of the rebuilds apart
+("rebuild …": a rebuild stays on the device but for one int64, _rebuild) (bench_gpu.py prints them).
 
 An ensemble is several independent bodies, each with its own periodic box (and strain
 rates), wall, law parameters and accumulators, concatenated so that every kernel runs once
@@ -179,6 +180,8 @@ class CudaEngine(Engine):
         self.stats["launches"] += 1
         self.stats["arguments"] += len(args)
         self.stats[f"launches {kernel.__name__}"] += 1
+        if self._in_rebuild:
+            self.stats["rebuild launches"] += 1
         kernel[shape](*args)
 
     def _count(self, way: str, nbytes: int) -> None:
@@ -321,8 +324,12 @@ class CudaEngine(Engine):
         if close:
             self._go(k.close_pairs, shape, n, self.dt, self._g, self._ints, self._d_frame, self._d_consts,
                      self._nbr, self._shifts, self._memory, self._part)
-        for b, body in enumerate(self.bodies):
-            check_box(self.box(b), body.r_max, self.skin)  # a shrinking box may have become too small
+        try:
+            for b, body in enumerate(self.bodies):
+                check_box(self.box(b), body.r_max, self.skin)  # a shrinking box may have become too small
+        except ValueError:
+            self._in_rebuild = False
+            raise
         self._frame[:, SCALES:SCALES + 3] = 1.0  # (kernels.grid sets the device's)
         self._go(k.wrap, shape, n, self._g, self._images, self._ints, self._d_frame, self._d_periodic)
         nb = len(self.bodies)

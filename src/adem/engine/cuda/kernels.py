@@ -502,6 +502,8 @@ GRID_COLUMNS = 7
 # lattice that spreads neighbouring rows of cells over the table)
 _R2_Y, _R2_Z = 0.7548776662466927, 0.5698402909980532
 _grid_into = cuda.jit(device=True)(grid_into)
+_MOST_CELLS = 2 ** 62          # cells a grain at most (as the CPU engine's neighbors._grid)
+_MOST_BUCKETS = 2 ** 31 - 1    # buckets a body at most (_bucket's products then fit in int64)
 
 
 @cuda.jit(**_REDUCE_OPTIONS)
@@ -546,7 +548,7 @@ def grid(offsets, g, frame, periodic, cell, counts, fgrid):
         hi[a] = hi_s[a, 0]
         frame[b, SCALES + a] = 1.0
     nn = max(1, n)
-    _grid_into(frame[b, LENGTHS:LENGTHS + 3], periodic[b], lo, hi, nn, cell[b], max(2, 2 ** 62 // nn),
+    _grid_into(frame[b, LENGTHS:LENGTHS + 3], periodic[b], lo, hi, nn, cell[b], max(2, _MOST_CELLS // nn),
                counts[b, GRID_NX:GRID_NX + 3], fgrid[b, 0:3], fgrid[b, 3:6])
     nx = counts[b, GRID_NX]
     ny = counts[b, GRID_NX + 1]
@@ -557,7 +559,7 @@ def grid(offsets, g, frame, periodic, cell, counts, fgrid):
         counts[b, GRID_MULT_Y] = nx
         counts[b, GRID_MULT_Z] = nx * ny
     else:
-        buckets = min(buckets, 2 ** 31 - 1)
+        buckets = min(buckets, _MOST_BUCKETS)
         counts[b, GRID_BUCKETS] = buckets
         counts[b, GRID_MULT_Y] = int(_R2_Y * buckets)
         counts[b, GRID_MULT_Z] = int(_R2_Z * buckets)
