@@ -145,6 +145,7 @@ def test_a_compact_body_keeps_one_bucket_a_cell():
     assert (grid[kernels.GRID_MULT_Y], grid[kernels.GRID_MULT_Z]) == (nx, nx * ny)  # z-major: bucket = cell
 
 
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")  # the simulator's inf − inf
 def test_a_non_finite_position_stops_the_batch_on_the_device_before_a_rebuild():
     sim = adem.Simulation(_two_bodies(40 * R), dt=DT, backend="cuda")
     engine = sim.engine
