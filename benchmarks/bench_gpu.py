@@ -102,12 +102,17 @@ def traffic(r: dict) -> str:
     """The engine's counts of a timed row, in words."""
     if "launches_per_step" not in r:
         return ""
-    return (f"  {r['launches_per_step']:.3g} launches and {r['arguments_per_step']:.3g} kernel arguments a step; "
+    line = (f"  {r['launches_per_step']:.3g} launches and {r['arguments_per_step']:.3g} kernel arguments a step; "
             f"{r['bytes_to_host_per_call']} B to the host, {r['bytes_to_device_per_call']} B to the device in the "
-            f"timed call of {r['steps']} steps ({r['rebuilds_in_timed_call']} neighbour-list builds, each "
-            f"{r['launches_per_rebuild']:.3g} launches, {r['bytes_to_host_per_rebuild']:.3g} B to the host and "
-            f"{r['bytes_to_device_per_rebuild']:.3g} B to the device)"
-            + (f"; a rebuild alone {r['rebuild_seconds'] * 1e3:.3g} ms" if "rebuild_seconds" in r else ""))
+            f"timed call of {r['steps']} steps ({r['rebuilds_in_timed_call']} neighbour-list builds")
+    if r["rebuilds_in_timed_call"]:
+        line += (f", each {r['launches_per_rebuild']:.3g} launches, {r['bytes_to_host_per_rebuild']:.3g} B to the "
+                 f"host and {r['bytes_to_device_per_rebuild']:.3g} B to the device")
+    line += ")"
+    if "rebuild_seconds" in r:
+        line += (f"; a rebuild alone {r['rebuild_seconds'] * 1e3:.3g} ms, {r['rebuild_launches']:.3g} launches, "
+                 f"{r['rebuild_bytes_to_host']:.3g} B to the host, {r['rebuild_bytes_to_device']:.3g} B to the device")
+    return line
 
 
 def time_single(state: adem.State, backend: str, seconds: float, warmup: int, threads: int | None = None,
@@ -125,22 +130,29 @@ def time_single(state: adem.State, backend: str, seconds: float, warmup: int, th
     out.update(backend=backend, threads=threads, setup_seconds=setup, rebuilds=sim.rebuilds)
     if engine is not None:
         out["persistent"] = bool(engine.persistent and engine._steps_shape() is not None)
-        out["rebuild_seconds"] = time_rebuilds(engine)
+        out.update(time_rebuilds(engine))
     return out
 
 
-def time_rebuilds(engine, repeats: int = 5) -> float:
-    """The mean wall time [s] of one neighbour-list rebuild (CudaEngine.rebuild: close,
-    wrap, grid, bin, sort, reorder, list, zero), the device synchronised after them."""
+def time_rebuilds(engine, repeats: int = 5) -> dict:
+    """One neighbour-list rebuild alone (CudaEngine.rebuild: close, wrap, grid, bin, sort,
+    reorder, list, zero), the mean of ``repeats`` after a warm one, the device synchronised
+    after them: its wall time [s], launches and bytes to the host and to the device."""
     from numba import cuda
 
     engine.rebuild()  # warm
     cuda.synchronize()
+    before = dict(engine.stats)
     t0 = time.perf_counter()
     for _ in range(repeats):
         engine.rebuild()
     cuda.synchronize()
-    return (time.perf_counter() - t0) / repeats
+    seconds = (time.perf_counter() - t0) / repeats
+    per = {key: (engine.stats[key] - before.get(key, 0)) / repeats for key in
+           ("rebuild launches", "rebuild bytes to host", "rebuild bytes to device")}
+    return {"rebuild_seconds": seconds, "rebuild_launches": per["rebuild launches"],
+            "rebuild_bytes_to_host": per["rebuild bytes to host"],
+            "rebuild_bytes_to_device": per["rebuild bytes to device"]}
 
 
 def time_ensemble(states, seconds: float, warmup: int) -> dict:
