@@ -142,3 +142,22 @@ def test_two_work_chunks_with_halo_buffers_give_the_one_chunk_trajectory():
     vscale = np.abs(one.state.velocities).max()
     assert np.abs(one.state.velocities - two.state.velocities).max() < 1e-9 * vscale
     assert two.observables()["contacts"] == one.observables()["contacts"] > 100
+
+
+def test_grid_into_bounds_the_open_cells_and_still_covers_the_grains_range():
+    """engine/geometry.grid_into (both engines' grid): at full resolution the cells are
+    2 R_max + skin; with a bound of cells a grain their counts are halved until the
+    product fits, the cells still at least that size and covering [lo, hi]; a range of
+    1e30 cells does not overflow."""
+    from adem.engine.geometry import grid_into
+
+    lo, hi = np.zeros(3), np.array([1e3, 1e3, 10.0])
+    counts, origin, size = np.zeros(3, np.int64), np.zeros(3), np.zeros(3)
+    closed = np.zeros(3, np.uint8)
+    grid_into(np.zeros(3), closed, lo, hi, 10, 1.0, 2 ** 62 // 10, counts, origin, size)
+    assert list(counts) == [1000, 1000, 10]
+    grid_into(np.zeros(3), closed, lo, hi, 10, 1.0, 2, counts, origin, size)  # at most 2 · 10 + 1 cells
+    assert np.prod(counts) <= 21 and np.all(size >= 1.0) and np.all(counts * size >= hi - lo)
+    assert list(origin) == [0.0, 0.0, 0.0]
+    grid_into(np.zeros(3), closed, lo, np.array([1e30, 1e30, 1e30]), 10, 1.0, 2 ** 62 // 10, counts, origin, size)
+    assert np.all(counts >= 1) and np.prod(counts.astype(float)) <= 2 ** 62

@@ -369,7 +369,8 @@ class CudaEngine(Engine):
         self._rebuild()
 
     def _reorder(self, items) -> None:
-        """The grains in cell order (items: the grains cell by cell; the identity after)."""
+        """The grains in bucket order (items: the grains bucket by bucket, kernels.grid; the
+        identity after)."""
         spare = {name: self._buffer(f"{name} spare", getattr(self, name).shape, getattr(self, name).dtype)
                  for name in ("_g", "_ints", "_images", "_part")}
         self._go(k.reorder, k.launch_shape(self.n), self.n, items, self._g, spare["_g"], self._ints, spare["_ints"],
