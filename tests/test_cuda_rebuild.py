@@ -145,6 +145,22 @@ def test_a_compact_body_keeps_one_bucket_a_cell():
     assert (grid[kernels.GRID_MULT_Y], grid[kernels.GRID_MULT_Z]) == (nx, nx * ny)  # z-major: bucket = cell
 
 
+def test_neighbour_cells_sharing_a_bucket_list_each_partner_once():
+    """Two grains 2.01 R apart along x in a periodic 16R × 16R box: 7 × 7 cells of 2.29 R
+    hashed into 8 buckets, the second grain's cell (2, 3) sharing its bucket with (0, 2),
+    another neighbour cell of the first grain's (1, 3); each still lists its partner once
+    (a bucket's grains of other cells are left out by their cell index)."""
+    x = np.array([[4.4 * R, 8.0 * R, 4.0 * R], [6.41 * R, 8.0 * R, 4.0 * R]])
+    sim = adem.Simulation(adem.State(x, R, adem.Box(16 * R, 16 * R)), dt=DT, backend="cuda")
+    grid = sim.engine._buffers["grid"].copy_to_host()[0]
+    buckets, my = grid[kernels.GRID_BUCKETS], grid[kernels.GRID_MULT_Y]
+    assert list(grid[kernels.GRID_NX:kernels.GRID_NX + 3]) == [7, 7, 1] and buckets == 2 * DENSE_CELLS_PER_GRAIN
+    assert (2 + my * 3) % buckets == (0 + my * 2) % buckets  # the shared bucket
+    count = sim.engine._ints[kernels.NCOUNT].copy_to_host()
+    nbr = sim.engine._nbr.copy_to_host()
+    assert list(count) == [1, 1] and (nbr[0, 0], nbr[0, 1]) == (1, 0)
+
+
 @pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")  # the simulator's inf − inf
 def test_a_non_finite_position_stops_the_batch_on_the_device_before_a_rebuild():
     sim = adem.Simulation(_two_bodies(40 * R), dt=DT, backend="cuda")
