@@ -51,7 +51,7 @@ def test_launches_match_the_compiled_signatures_and_a_batch_is_one_launch(monkey
     assert np.array_equal(start, np.r_[0, np.cumsum(counts)])
     for name, types in seen:
         assert types == kernels.SIGNATURES[name], name
-    assert {name for name, _ in seen} == set(kernels.SIGNATURES)
+    assert {name for name, _ in seen} == set(kernels.SIGNATURES) - set(kernels.HISTORY_KERNELS)  # the seed's law
     assert d_one["launches"] == 1 and d_one["arguments"] == len(kernels.SIGNATURES["steps"])
     assert d_each["launches"] == 3 * BATCH + 1   # pairs, forces, integrate a step; the first drift
     assert d_each["arguments"] <= 11 * d_each["launches"]

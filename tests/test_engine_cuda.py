@@ -129,29 +129,25 @@ def test_the_cuda_kernels_compile_the_functions_of_the_contact_law():
     adem.model.law.compiled builds them for CUDA, each device function from the code object
     of the function of adem.model.contact of the same name."""
     from adem.engine.cuda import kernels
-    from adem.model import contact, law
+    from adem.model import contact, jkr_wada, law
 
     device = law.compiled(contact, "cuda")
     assert sorted(device) == sorted(contact.COMPILED)
     for name, fn in device.items():
         assert fn.py_func.__code__ is getattr(contact, name).__code__, name
-    assert kernels._pair is device["pair_interaction"]
-    assert kernels._closing is device["closing_power"]
+    for module in (contact, jkr_wada):  # each law's kernels call that law's functions
+        device, own = law.compiled(module, "cuda"), kernels.for_law(module)
+        assert own.pair is device["pair_interaction"] and own.closing is device["closing_power"]
+        assert own.history_of is device["history_of"] and own.set_history is device["set_history"]
+        assert own.pairs.__name__ == "pairs" and own is kernels.for_law(module)   # built once a law
+    assert kernels.for_law(contact).pairs is not kernels.for_law(jkr_wada).pairs
 
 
-def test_the_cuda_backend_refuses_a_law_other_than_the_seeds_naming_the_cpu_backend(monkeypatch):
-    import fake_law
-    from adem.model import law
-
-    monkeypatch.setitem(law.LAWS, ("dmt", "none"), fake_law.__name__)
-    monkeypatch.setattr(law, "FRICTIONS", law.FRICTIONS + ("none",))
-    with pytest.raises(NotImplementedError, match=r"seed's contact law.*backend = 'cpu'"):
-        adem.Simulation(colliding_pair(0.5), dt=DT, backend="cuda", contact=adem.Contact("dmt", "none"))
-
-
-def test_cuda_backend_refuses_the_jkr_wada_law_plainly():
-    with pytest.raises(NotImplementedError, match="CUDA backend has only the seed's contact law"):
-        adem.Simulation(colliding_pair(0.5), dt=DT, backend="cuda", contact=adem.Contact("jkr", "wada"))
+def test_an_ensemble_of_bodies_under_different_contact_laws_is_refused():
+    a = adem.Simulation(colliding_pair(0.5), dt=DT, backend="cuda")
+    b = adem.Simulation(colliding_pair(0.5), dt=DT, backend="cuda", contact=adem.Contact("jkr", "wada"))
+    with pytest.raises(ValueError, match="share one contact law"):
+        adem.Ensemble([a, b])
 
 
 def test_cuda_without_a_gpu_or_numba_cuda_is_a_clear_error_naming_the_key(monkeypatch):

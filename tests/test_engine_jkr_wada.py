@@ -19,11 +19,19 @@ DT_JKR = 5e-11          # 1/240 of the JKR normal oscillation period of two sili
 V_C = SILICA.jkr_sticking_velocity   # sqrt(2W/μ) of two silica grains, no damping
 
 
-def _head_on(speed, steps=3000, **options):
-    """Two silica grains meeting head-on at relative speed ``speed``; returns their relative
-    speed along the line of centres after ``steps`` steps and the simulation."""
-    state = colliding_pair(speed, densities=SILICA.density, dt=DT_JKR)
-    sim = adem.Simulation(state, dt=DT_JKR, threads=1, contact=JKR, **options)
+def jkr_simulation(state, backend="cpu", **options):
+    """A Simulation of ``state`` under the JKR + Wada law at DT_JKR on ``backend`` (cpu: one thread)."""
+    threads = {"threads": 1} if backend == "cpu" else {}
+    return adem.Simulation(state, dt=DT_JKR, contact=options.pop("contact", JKR), backend=backend, **threads,
+                           **options)
+
+
+def _head_on(speed, steps=3000, backend="cpu", approach_steps=20.5, **options):
+    """Two silica grains meeting head-on at relative speed ``speed``, touching after about
+    ``approach_steps`` steps; returns their relative speed along the line of centres after
+    ``steps`` steps and the simulation."""
+    state = colliding_pair(speed, densities=SILICA.density, dt=DT_JKR, approach_steps=approach_steps)
+    sim = jkr_simulation(state, backend, **options)
     sim.run(steps)
     v = sim.state.velocities
     return float(np.dot(v[1] - v[0], N_HAT)), sim
@@ -61,16 +69,22 @@ def test_jkr_contact_holds_while_stretched_through_rebuilds_at_every_step():
     assert sim.observables()["contacts"] == 1 and sim.rebuilds > 1000
 
 
-def _sheared_pair(tangential_speed, steps):
+def sheared_pair(tangential_speed, spin=0.0):
     """Two bonded silica grains (at the JKR zero-force overlap) whose tangential velocities
-    differ by ``tangential_speed``: the sliding (and rolling) springs load."""
+    differ by ``tangential_speed`` [m/s], spinning at ±``spin`` [rad/s] about the axis
+    N_HAT × T_HAT (so that the rolling spring loads too): a State."""
     d = 2 * SILICA.radius - (SILICA.jkr_equilibrium_radius ** 2 / SILICA.reduced_radius) / 3.0
     c = np.array([seed.R * 8, seed.R * 8, seed.R * 4])
     x = np.array([c - 0.5 * d * N_HAT, c + 0.5 * d * N_HAT])
     v = np.array([0.5 * tangential_speed * T_HAT, -0.5 * tangential_speed * T_HAT])
-    state = adem.State(x, SILICA.radius, adem.Box(16 * seed.R, 16 * seed.R), velocities=v,
-                       densities=SILICA.density)
-    sim = adem.Simulation(state, dt=DT_JKR, threads=1, contact=JKR)
+    w = np.array([1.0, -1.0])[:, None] * spin * np.cross(N_HAT, T_HAT)
+    return adem.State(x, SILICA.radius, adem.Box(16 * seed.R, 16 * seed.R), velocities=v, angular_velocities=w,
+                      densities=SILICA.density)
+
+
+def _sheared_pair(tangential_speed, steps, backend="cpu"):
+    """sheared_pair run ``steps`` steps: (the Simulation, its total energy at the start)."""
+    sim = jkr_simulation(sheared_pair(tangential_speed), backend)
     e0 = sim.observables()["total_energy"]
     sim.run(steps)
     return sim, e0

@@ -39,8 +39,12 @@ MODULES = tuple(__file__.replace("jkr_wada.py", name) for name in ("jkr_wada.py"
 HISTORY = slots("History", ("jkr_contact", "slide_x", "slide_y", "slide_z", "roll_x", "roll_y", "roll_z", "twist"))
 History = type(HISTORY)
 N_HISTORY = len(HISTORY)
-# the history fields that change sign when the pair is seen from its other grain
-ANTISYMMETRIC = (HISTORY.slide_x, HISTORY.slide_y, HISTORY.slide_z, HISTORY.roll_x, HISTORY.roll_y, HISTORY.roll_z)
+# the history fields that change sign when the pair is seen from its other grain: the
+# sliding ζ (dζ = v_t Δt, v_t of i against j).  Not the rolling ξ = R*(n_i + n_j), symmetric
+# in i and j (dξ = R* (ω_r × n) Δt: ω_r and n both change sign), nor the twist φ (ω_w = (ω_i
+# − ω_j)·n).  With these, the law seen from j is the exact mirror of it seen from i
+# (tests/test_cuda_jkr_wada.py), as the CUDA engine's two evaluations of a pair need.
+ANTISYMMETRIC = (HISTORY.slide_x, HISTORY.slide_y, HISTORY.slide_z)
 Result = namedtuple("JkrWadaResult", OUT._fields + MEMORY._fields + HISTORY._fields)
 JkrWadaResult = Result
 

@@ -28,7 +28,7 @@ from collections import Counter
 import numpy as np
 from numba import cuda
 
-from ...model import contact
+from ...model import contact, law
 from ...model.layout import MEMORY, N_MEMORY
 from ...state import State
 from ..base import N_ACC, NEEDS_REBUILD, OK, OVERLAP_EXCESS, WORK_BOX, Engine, saved_accumulators
@@ -64,11 +64,13 @@ _ANTISYMMETRIC = [MEMORY.sliding_x, MEMORY.sliding_y, MEMORY.sliding_z, MEMORY.r
                   MEMORY.rolling_z]
 
 
-def _mirror(memory: np.ndarray) -> np.ndarray:
-    """A pair's memory (layout.MEMORY, last axis) seen from its other grain: the sliding
-    force and rolling torque change sign; the normal damping, twist and flag do not."""
-    out = np.array(memory, dtype=np.float32, copy=True)
-    out[..., _ANTISYMMETRIC] *= -1.0
+def _mirror(table: np.ndarray, antisymmetric=_ANTISYMMETRIC) -> np.ndarray:
+    """A pair's table row (last axis) seen from its other grain: the columns
+    ``antisymmetric`` change sign (the memory's, layout.MEMORY: the sliding force and
+    rolling torque, not the normal damping, twist and flag; a law's history: its
+    ANTISYMMETRIC fields)."""
+    out = np.array(table, copy=True)
+    out[..., list(antisymmetric)] *= -1.0
     return out
 
 
@@ -76,10 +78,8 @@ class _Body:
     """One body's place in the device arrays and its host-side constants."""
 
     def __init__(self, state: State, params, start: int):
-        if type(params) is not contact.Params:
-            raise NotImplementedError("the CUDA backend has only the seed's contact law (normal = 'dmt', "
-                                      "friction = 'viscous'); run this law on backend = 'cpu'")
         self.box = state.box
+        self.law = law.module_of(params)
         self.law_params = params
         self.params = np.asarray(params, dtype=np.float64)
         self.start = start
@@ -126,6 +126,11 @@ class CudaEngine(Engine):
             check_box(state.box, float(state.radii.max()), skin)
             self.bodies.append(_Body(state, params, start))
             start += len(state)
+        self.law = self.bodies[0].law
+        if any(b.law is not self.law for b in self.bodies):
+            raise ValueError("an ensemble's members must share one contact law (Simulation contact=...), got "
+                             + ", ".join(sorted({b.law.__name__ for b in self.bodies})))
+        self._kernels = k.for_law(self.law)  # the kernels that call the law (kernels.for_law)
         self.n = start
         self.offsets = np.array([b.start for b in self.bodies] + [self.n], dtype=np.int64)
         self._body_of = np.repeat(np.arange(len(self.bodies), dtype=np.int32), np.diff(self.offsets))  # per grain
@@ -135,8 +140,8 @@ class CudaEngine(Engine):
         self._frame = np.array([new_frame(b.box.lengths) for b in self.bodies])
         self._lengths = self._frame[:, LENGTHS:LENGTHS + 3]
         # per body the law's parameters and (column k.LIMIT2) the displacement limit squared
-        self._consts = np.array([np.r_[b.params, -1.0 if rebuild_every_step else (0.5 * self.skin) ** 2]
-                                 for b in self.bodies])
+        self._consts = np.array([np.r_[b.params, -1.0 if rebuild_every_step else
+                                       self._moved_limit(0.5 * self.skin, b) ** 2] for b in self.bodies])
         self._limit2 = self._consts[:, k.LIMIT2]
         self.stats = Counter()  # launches, kernel arguments, bytes to the host and back (_count)
         self.persistent = PERSISTENT  # a batch in one launch (kernels.steps) or three launches a step
@@ -193,8 +198,18 @@ class CudaEngine(Engine):
         engine, adem.engine.cpu.kernels.set_rates)."""
         half_skin = set_rates(self._frame[body], rates, self.dt, self.skin, self.bodies[body].r_max)
         if not self.rebuild_every_step:
-            self._limit2[body] = half_skin ** 2
+            self._limit2[body] = self._moved_limit(half_skin, self.bodies[body]) ** 2
         self._put_frame()
+
+    def _moved_limit(self, half_skin: float, body: _Body) -> float:
+        """How far [m] a grain may move before the list is rebuilt: the skin's share
+        ``half_skin`` less half the law's reach (a law that holds pairs in contact out to a
+        gap of reach(p) lists them from that much closer), as the CPU engine does."""
+        limit = half_skin - 0.5 * body.law.reach(body.law_params)
+        if not limit > 0.0:
+            raise ValueError(f"skin = {self.skin!r} m is too thin for the contact law, which holds pairs in "
+                             f"contact out to a gap of {body.law.reach(body.law_params)!r} m: raise skin")
+        return limit
 
     def _deforming(self) -> bool:
         return bool(np.any(self._frame[:, RATES:RATES + 3] != 0.0))
@@ -290,18 +305,23 @@ class CudaEngine(Engine):
         if len(self.bodies) > 1:
             raise ValueError("an ensemble member's state was changed between runs; change it before the "
                              "ensemble is made")
+        kept = self._old_history()  # the same grains: their pairs keep their history
         self._upload([(state, forces, torques, external_force)])
-        self._rebuild(close=False)
+        self._rebuild(close=False, kept=kept)
         self._start_loads()
         return True
 
     # ------------------------------------------------------------------ the neighbour list
-    def _rebuild(self, close: bool = True) -> None:
+    def _rebuild(self, close: bool = True, kept=None) -> None:
+        """Wrap, re-order and rebuild the list (``close``: the old list's pairs book the
+        rest of their dissipated work first, and a law's per-pair history is carried over;
+        else ``kept`` (_old_history) carries it, or none)."""
         n = self.n
         shape = k.launch_shape(n)
         if close:
-            self._go(k.close_pairs, shape, n, self.dt, self._g, self._ints, self._d_frame, self._d_consts,
-                     self._nbr, self._shifts, self._memory, self._part)
+            self._go(self._kernels.close_pairs, shape, n, self.dt, self._g, self._ints, self._d_frame,
+                     self._d_consts, self._nbr, self._shifts, self._memory, self._part)
+        kept = self._old_history() if close else kept
         for b, body in enumerate(self.bodies):
             check_box(self.box(b), body.r_max, self.skin)  # a shrinking box may have become too small
         self._frame[:, SCALES:SCALES + 3] = 1.0
@@ -343,6 +363,7 @@ class CudaEngine(Engine):
             self.slots = _slots_for(most)
         self._memory = self._buffer("memory", (N_MEMORY, self.slots, n), np.float32)
         self._go(k.zero_memory, shape, n, self._memory)
+        self._new_history(kept)
         self._pair_out = self._buffer("pair_out", (k.PAIR_ROWS, self.slots, n), np.float64)
         self._g[k.X_REF:k.X_REF + 3].copy_to_device(self._g[k.X:k.X + 3])
         self.rebuilds += 1
@@ -350,6 +371,37 @@ class CudaEngine(Engine):
 
     def rebuild(self) -> None:
         self._rebuild()
+
+    # ------------------------------------------------------------------ the per-pair history
+    def _copy(self, d):
+        """A device copy of a device array."""
+        out = cuda.device_array_like(d)
+        out.copy_to_device(d)
+        return out
+
+    def _old_history(self):
+        """Before a rebuild, for a law with per-pair history: the old list as
+        kernels.carry_history takes it (each user grain's old place, nbr, slot counts,
+        history; copies the rebuild does not overwrite); None for a law without."""
+        if not self.law.N_HISTORY:
+            return None
+        place = cuda.device_array(self.n, np.int32)
+        self._go(k.user_places, k.launch_shape(self.n), self.n, self._ints, place)
+        return place, self._copy(self._nbr), self._copy(self._ints[k.NCOUNT]), self._history
+
+    def _history_shape(self) -> tuple:
+        """The device history's shape (slots, the law's HISTORY rows, grains): kernels.py;
+        a law without history gets a (1, 1, 1) array its kernels never read."""
+        return (self.slots, self.law.N_HISTORY, self.n) if self.law.N_HISTORY else (1, 1, 1)
+
+    def _new_history(self, kept) -> None:
+        """The history of the new list: carried from the old one (``kept``: _old_history)
+        or zeros."""
+        self._history = cuda.device_array(self._history_shape(), np.float64)
+        if kept is None:
+            self._history.copy_to_device(np.zeros(self._history.shape))
+        else:
+            self._go(k.carry_history, k.launch_shape(self.n), self.n, *kept, self._nbr, self._ints, self._history)
 
     def _reorder(self, items) -> None:
         """The grains in cell order (items: the grains cell by cell; the identity after)."""
@@ -406,7 +458,7 @@ class CudaEngine(Engine):
     def _friction_norms(self) -> np.ndarray:
         """Each grain's √Δt ‖C_g‖ (contact.grain_damping_norm, with its body's damping
         constants), in the device's order."""
-        eta = np.array([contact.damping_constants(b.law_params) for b in self.bodies])[self._body_of]
+        eta = np.array([b.law.damping_constants(b.law_params) for b in self.bodies])[self._body_of]
         o = self._order()
         return math.sqrt(self.dt) * contact.grain_damping_norm(self.inv_m[o], self.inv_i[o], self._seen["radii"][o],
                                                               *eta.T)
@@ -452,7 +504,7 @@ class CudaEngine(Engine):
 
     def _launch(self, kinds) -> tuple[int, int]:
         """Launch the kernels ``kinds`` (start / pairs / forces / finish / final /
-        evaluate_forces / evaluate) gated in one batch, each with the box frame of its step
+        evaluate_pairs / evaluate_forces / evaluate) gated in one batch, each with the box frame of its step
         (persistent: all in one launch of kernels.steps); returns (the first raising
         kernel's place or 0, its status).  The host's frame then is that of the last drift
         that ran (a raising drift has run)."""
@@ -466,9 +518,9 @@ class CudaEngine(Engine):
             ahead, d_frames = None, self._d_frames
         steps = drifts if ahead is not None else np.zeros_like(drifts)
         if self.persistent and self._steps_shape() is not None:
-            self._go(k.steps, self._steps_shape(), self._plan(kinds, steps), self._flags, self.n, self._filled,
-                     self.dt, self.max_overlap, self._g, self._ints, d_frames, self._d_consts, self._nbr,
-                     self._shifts, self._memory, self._pair_out, self._part)
+            self._go(self._kernels.steps, self._steps_shape(), self._plan(kinds, steps), self._flags, self.n,
+                     self._filled, self.dt, self.max_overlap, self._g, self._ints, d_frames, self._d_consts, self._nbr,
+                     self._shifts, self._memory, self._history, self._pair_out, self._part)
         else:
             self._launch_each(kinds, [d_frames[s] for s in steps])
         flags = self._to_host(self._flags[k.FLAG, 1:len(kinds) + 1])
@@ -489,9 +541,10 @@ class CudaEngine(Engine):
         shape = k.launch_shape(n)
         pair_shape = k.launch_shape(n * self._filled)  # the slots some grain fills
         for q, (kind, frame) in enumerate(zip(kinds, frames), start=1):
-            if kind == "pairs":
-                self._go(k.pairs, pair_shape, q, self._flags, n, self._g, self._ints, frame, self._d_consts,
-                         self._nbr, self._shifts, self._memory, self._pair_out)
+            if kind == "pairs" or kind == "evaluate_pairs":
+                self._go(self._kernels.pairs, pair_shape, q, self._flags, n, self.dt if kind == "pairs" else 0.0,
+                         self._g, self._ints, frame, self._d_consts, self._nbr, self._shifts, self._memory,
+                         self._history, self._pair_out)
             elif kind == "forces" or kind == "evaluate_forces":
                 self._go(k.forces, shape, q, self._flags, n, self.dt if kind == "forces" else 0.0, self._g,
                          self._ints, self._nbr, self._pair_out, self._part, self.max_overlap)
@@ -499,7 +552,8 @@ class CudaEngine(Engine):
                 self._go(k.integrate, shape, q, self._flags, n, self.dt, self._HALVES[kind], self._g, self._ints,
                          frame, self._d_consts)
 
-    _PHASES = {"pairs": k.PLAN_PAIRS, "forces": k.PLAN_FORCES, "evaluate_forces": k.PLAN_EVALUATE_FORCES}
+    _PHASES = {"pairs": k.PLAN_PAIRS, "evaluate_pairs": k.PLAN_EVALUATE_PAIRS, "forces": k.PLAN_FORCES,
+               "evaluate_forces": k.PLAN_EVALUATE_FORCES}
 
     def _plan(self, kinds, steps):
         """kernels.steps' plan of a batch on the device (cached: batches repeat)."""
@@ -518,7 +572,8 @@ class CudaEngine(Engine):
             return 1, max(1, min(k.THREADS, self.n))
         if self._steps_grid is None:  # the most blocks the device holds at once
             try:
-                self._steps_grid = k.steps.compile(k.SIGNATURES["steps"]).max_cooperative_grid_blocks(k.THREADS)
+                self._steps_grid = self._kernels.steps.compile(k.SIGNATURES["steps"]).max_cooperative_grid_blocks(
+                    k.THREADS)
             except Exception as exc:  # noqa: BLE001 - reported; the kernel-by-kernel launches are exact too
                 warnings.warn(f"CudaEngine: no cooperative launch of kernels.steps ({type(exc).__name__}: "
                               f"{exc}); launching each kernel of a step instead", RuntimeWarning)
@@ -528,7 +583,7 @@ class CudaEngine(Engine):
         return max(1, min(self._steps_grid, k.launch_shape(self.n * max(self._filled, 1))[0])), k.THREADS
 
     def evaluate(self) -> int:
-        self._launch(("pairs", "evaluate_forces", "evaluate"))
+        self._launch(("evaluate_pairs", "evaluate_forces", "evaluate"))
         ft = self._to_host(self._g[k.F:k.T + 3])
         return int(np.sum(~np.isfinite(ft).all(axis=0)))
 
@@ -578,7 +633,7 @@ class CudaEngine(Engine):
         return acc
 
     # ------------------------------------------------------------------ snapshots and checkpoints
-    _DEVICE_STATE = ("_g", "_ints", "_images", "_part", "_nbr", "_shifts", "_memory")
+    _DEVICE_STATE = ("_g", "_ints", "_images", "_part", "_nbr", "_shifts", "_memory", "_history")
 
     def snapshot(self) -> dict:
         snap = {"rebuilds": self.rebuilds, "slots": self.slots, "filled": self._filled, "frame": self._frame.copy()}
@@ -603,6 +658,7 @@ class CudaEngine(Engine):
         pi, pj, shifts, ks = self._half_list()
         keep = (pi >= a) & (pi < z)
         memory = self._to_host(self._memory)[:, ks[keep], pi[keep]].T
+        history = self._to_host(self._history)[ks[keep], :, pi[keep]] if self.law.N_HISTORY else None
         metres = shifts[keep] * self._lengths[body]
         arrays = {"acc": self.accumulators(body), "x_ref": self._to_host(self._g[k.X_REF:k.X_REF + 3, a:z]).T.copy(),
                   "order": self._order()[a:z] - a, "pair_memory": memory.astype(np.float32),
@@ -612,6 +668,8 @@ class CudaEngine(Engine):
                   "box_scale": self._frame[body, SCALES:SCALES + 3].copy()}
         if self.bodies[body].box.periodic[2]:
             arrays["shift_z"] = metres[:, 2]
+        if history is not None:  # (pairs, HISTORY rows) as the CPU engine saves it: seen from pair_i
+            arrays["pair_history"] = history
         # the strain rates too, so that an ensemble made of checkpoints (adem.Ensemble) keeps them
         return arrays, {"rebuilds": self.rebuilds, "strain_rate": self._frame[body, RATES:RATES + 3].copy()}
 
@@ -619,7 +677,7 @@ class CudaEngine(Engine):
         """Continue saved runs (of either backend) on their saved pair lists: each half
         list becomes the full table, each pair's memory mirrored for its second grain; the
         boxes' scale factors and strain rates (if saved) and the impulses as saved."""
-        rows, cols, shifts, mem = [], [], [], []
+        rows, cols, shifts, mem, hist = [], [], [], [], []
         x_ref = np.empty((self.n, 3))
         load = np.empty(self.n)
         impulse = np.zeros((self.n, 3))
@@ -635,6 +693,8 @@ class CudaEngine(Engine):
             cols += [j, i]
             shifts += [s, -s]
             mem += [table, _mirror(table)]
+            saved = self._saved_history(ck)
+            hist += [saved, _mirror(saved, self.law.ANTISYMMETRIC)]
             x_ref[order] = ck["x_ref"]
             load[order] = ck["stability_load"]
             if "impulse" in ck:
@@ -658,7 +718,11 @@ class CudaEngine(Engine):
         nbr[slot, r] = cols[by_row]
         table_shifts[:, slot, r] = np.concatenate(shifts)[by_row].T
         memory[:, slot, r] = np.concatenate(mem)[by_row].T
-        self._nbr, self._shifts, self._memory = (self._to_device(a) for a in (nbr, table_shifts, memory))
+        history = np.zeros(self._history_shape())
+        if self.law.N_HISTORY:
+            history[slot, :, r] = np.concatenate(hist)[by_row]
+        self._nbr, self._shifts, self._memory, self._history = (self._to_device(a) for a in
+                                                                (nbr, table_shifts, memory, history))
         self._pair_out = self._buffer("pair_out", (k.PAIR_ROWS, self.slots, self.n), np.float64)
         self._ints[k.NCOUNT].copy_to_device(counts.astype(np.int32))
         self._filled = int(counts.max(initial=0))
@@ -667,3 +731,14 @@ class CudaEngine(Engine):
         self._part = self._to_device(part)
         self._put_frame()
         self._set_loads(self._friction_norms(), load)
+
+    def _saved_history(self, ck: dict) -> np.ndarray:
+        """A checkpoint's per-pair history (pairs, the law's HISTORY rows) as either engine
+        saves it; ValueError if the law has one and the file lacks it."""
+        n_history = self.law.N_HISTORY
+        if not n_history:
+            return np.zeros((len(ck["pair_i"]), 0))
+        if "pair_history" not in ck or np.shape(ck["pair_history"])[1:] != (n_history,):
+            raise ValueError("the checkpoint has no per-pair history of this contact law (written by another "
+                             "law or backend)")
+        return np.asarray(ck["pair_history"], dtype=np.float64)

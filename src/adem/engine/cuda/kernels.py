@@ -19,8 +19,12 @@ integers (BODY, IMMOBILE, NCOUNT, ORDER), neighbour tables nbr[slot, i], shifts[
 i] and memory[m, slot, i].  Grains of all bodies are concatenated, each body's grains in
 space order (sorted by cell at every rebuild: ``reorder``; ints[ORDER, i] is grain i's
 index in the users' states concatenated); ints[BODY, i] names grain i's body, whose box is
-frame[b] and whose law parameters are consts[b, :LIMIT2] in the field order of the law's
-Params (read as a Params by _params; column LIMIT2: its displacement limit, integrate).
+frame[b] and whose law parameters are consts[b, :-1] in the field order of the law's
+Params (read as a Params by the law's row reader; its last column LIMIT2: the displacement
+limit, integrate).  A law with per-pair history (adem.model.law) keeps it per slot in
+history[slot, row, i] (float64, the law's HISTORY rows): each slot's thread reads and
+writes its own row in place, and the law reads it through its own history_of and
+set_history (block = slot, place = grain).
 A body's ``frame`` row is the CPU kernels' box frame (adem.engine.cpu.kernels.new_frame):
 the periodic lengths L [m] (x, y, z; 0 along an open axis), the strain rates
 e = d ln L / dt [1/s], the factors exp(e dt) of one step, the factors S = L / L_build
@@ -52,6 +56,8 @@ kinetic energies of the mobile grains when asked for (reduce).
 """
 from __future__ import annotations
 
+import types
+
 from numba import config, cuda
 
 from ...model import contact, law
@@ -78,15 +84,9 @@ RADIUS, INV_M, INV_I, NORM, LOAD, LOAD_NEW, MASS, INERTIA = 24, 25, 26, 27, 28, 
 G_ROWS = 32
 BODY, IMMOBILE, NCOUNT, ORDER = 0, 1, 2, 3  # rows of ints (int32, per grain); ORDER: the user's index
 INT_ROWS = 4
-LIMIT2 = len(contact.Params._fields)  # the column of consts after the law's parameters
+LIMIT2 = -1   # the column of consts after the law's parameters: the last
 FLAG, GATE = 0, 1                 # rows of flags (int32, per kernel of a batch)
 
-# The contact law (adem.model.law.compiled: the law's functions compiled for the GPU) of the
-# parameters of each body, its Params read from its row of ``consts``: the seed's law only,
-# for now (CudaEngine refuses another).
-_params = cuda.jit(device=True)(law.row_reader(contact.Params))
-_pair = law.compiled(contact, "cuda")["pair_interaction"]
-_closing = law.compiled(contact, "cuda")["closing_power"]
 _nearest_image = cuda.jit(device=True)(nearest_image)
 _wrap_coordinate = cuda.jit(device=True)(wrap_coordinate)
 
@@ -174,15 +174,15 @@ PAIR = slots("Pair", ("force_x", "force_y", "force_z", "torque_x", "torque_y", "
 PAIR_ROWS = len(PAIR)
 
 
-@cuda.jit(device=True)
-def _pair_slot(t, n, g, ints, frame, consts, nbr, shifts, memory, pair_out):
+def _pair_slot(t, n, dt, g, ints, frame, consts, nbr, shifts, memory, history, pair_out):
     """The contact law of listed slot t (slot t // n of grain t % n; nothing if the grain
-    fills fewer slots), from its grain's side: the pair's memory updated in place (each
-    slot is its grain's own) and into pair_out[:, slot, grain] (rows PAIR) the force and
+    fills fewer slots), from its grain's side, dt [s] after the last evaluation (0: not a
+    step): the pair's memory and history updated in place (each slot is its grain's own)
+    and into pair_out[:, slot, grain] (rows PAIR) the force and
     torque on the grain, elastic and adhesive energy, the dissipated powers of the four
     channels, the deforming box's power −F_j · (e ⊙ r_ij) and the overlap.  Kept apart from
     the sums (forces) so that the law's registers are not added to those of the sums (at
-    most 128 a thread, compiling.py)."""
+    most 128 a thread, compiling.py).  A template: for_law compiles it per law."""
     k = t // n
     i = t - k * n
     if k >= ints[NCOUNT, i]:
@@ -191,10 +191,12 @@ def _pair_slot(t, n, g, ints, frame, consts, nbr, shifts, memory, pair_out):
     j = nbr[k, i]
     d = _separation(g, i, j, k, shifts, frame, b)
     ui, uj = _streaming(g, i, j, d, frame, b)
+    p = _params(consts[b])
     r = _pair(d[0], d[1], d[2], g[RADIUS, i], g[RADIUS, j], ui[0], ui[1], ui[2], uj[0], uj[1], uj[2],
-              g[W, i], g[W + 1, i], g[W + 2, i], g[W, j], g[W + 1, j], g[W + 2, j], _params(consts[b]),
-              _memory_at(memory, k, i), (), g[LOAD, i], g[LOAD, j], 0.0)  # the seed's law: no history, no dt
+              g[W, i], g[W + 1, i], g[W + 2, i], g[W, j], g[W + 1, j], g[W + 2, j], p,
+              _memory_at(memory, k, i), _history_of(p, history, k, i), g[LOAD, i], g[LOAD, j], dt)
     _store_memory(memory, k, i, r)
+    _set_history(p, history, k, i, r)
     pair_out[PAIR.force_x, k, i] = r.force_x
     pair_out[PAIR.force_y, k, i] = r.force_y
     pair_out[PAIR.force_z, k, i] = r.force_z
@@ -326,19 +328,19 @@ def _integrate(q, flags, i, dt, halves, g, ints, frame, consts):
             d = g[X + k, i] - g[X_REF + k, i] * frame[b, SCALES + k]
             d2 += d * d
             low = min(low, frame[b, SCALES + k])
-        if d2 > consts[b, LIMIT2] or low < frame[b, REBUILD_SCALE]:
+        if d2 > consts[b, consts.shape[1] - 1] or low < frame[b, REBUILD_SCALE]:
             cuda.atomic.max(flags, (FLAG, q), NEEDS_REBUILD)
 
 
 # ---------------------------------------------------------------------- a step's kernels
-@cuda.jit(**_OPTIONS)
-def pairs(q, flags, n, g, ints, frame, consts, nbr, shifts, memory, pair_out):
+def pairs(q, flags, n, dt, g, ints, frame, consts, nbr, shifts, memory, history, pair_out):
     """_pair_slot, one thread a slot (launched for the slots below the most any grain
-    fills).  Apart from the sums (forces) so that the law's registers are not added to
-    those of the sums (at most 128 a thread, compiling.py)."""
+    fills; dt: the step, 0 for an evaluation that is not one).  Apart from the sums
+    (forces) so that the law's registers are not added to those of the sums (at most 128
+    a thread, compiling.py).  A template: for_law compiles it per law."""
     t = cuda.grid(1)
     if _gate(q, flags, t, n * nbr.shape[0]):
-        _pair_slot(t, n, g, ints, frame, consts, nbr, shifts, memory, pair_out)
+        _pair_slot(t, n, dt, g, ints, frame, consts, nbr, shifts, memory, history, pair_out)
 
 
 @cuda.jit(**_OPTIONS)
@@ -358,27 +360,28 @@ def integrate(q, flags, n, dt, halves, g, ints, frame, consts):
 
 
 # the phases of a plan (steps): plan[q - 1] = (phase, the step of its box frame); an
-# integrate phase is PLAN_INTEGRATE + its halves
-PLAN_PAIRS, PLAN_FORCES, PLAN_EVALUATE_FORCES, PLAN_INTEGRATE = 0, 1, 2, 4
+# integrate phase is PLAN_INTEGRATE + its halves; PLAN_EVALUATE_PAIRS: pairs with dt = 0
+PLAN_PAIRS, PLAN_FORCES, PLAN_EVALUATE_FORCES, PLAN_EVALUATE_PAIRS, PLAN_INTEGRATE = 0, 1, 2, 3, 4
 
 
-@cuda.jit(**_STEPS_OPTIONS)
-def steps(plan, flags, n, filled, dt, overlap_limit, g, ints, frames, consts, nbr, shifts, memory, pair_out, part):
+def steps(plan, flags, n, filled, dt, overlap_limit, g, ints, frames, consts, nbr, shifts, memory, history, pair_out,
+          part):
     """A whole batch in one launch: the phases of ``plan`` one after another (each as the
     kernels pairs, forces and integrate do it, over all slots or grains in grid-stride
     loops), a grid-wide sync between two, stopping after the first phase q that raised a
     status (flags[FLAG, q]).  A cooperative launch: the grid at most as large as the device
     holds at once (one block on the simulator).  frames[s]: the box frames of step s;
-    filled: the most slots a grain fills."""
+    filled: the most slots a grain fills.  A template: for_law compiles it per law."""
     grid = cuda.cg.this_grid()
     first = cuda.grid(1)
     stride = cuda.gridsize(1)
     for q in range(1, plan.shape[0] + 1):
         phase = plan[q - 1, 0]
         frame = frames[plan[q - 1, 1]]
-        if phase == PLAN_PAIRS:
+        if phase == PLAN_PAIRS or phase == PLAN_EVALUATE_PAIRS:
+            dt_pair = dt if phase == PLAN_PAIRS else 0.0
             for t in range(first, n * filled, stride):
-                _pair_slot(t, n, g, ints, frame, consts, nbr, shifts, memory, pair_out)
+                _pair_slot(t, n, dt_pair, g, ints, frame, consts, nbr, shifts, memory, history, pair_out)
         elif phase == PLAN_FORCES or phase == PLAN_EVALUATE_FORCES:
             dt_diss = dt if phase == PLAN_FORCES else 0.0
             for i in range(first, n, stride):
@@ -391,11 +394,11 @@ def steps(plan, flags, n, filled, dt, overlap_limit, g, ints, frames, consts, nb
             return
 
 
-@cuda.jit(**_OPTIONS)
 def close_pairs(n, dt, g, ints, frame, consts, nbr, shifts, memory, part):
     """Book the second half of the last dissipated work of every listed pair (on its lower
-    index's side) before the list is replaced (adem.model.contact.closing_power), with the
-    relative velocity of the deforming box as the forces see it."""
+    index's side) before the list is replaced (the law's closing_power), with the
+    relative velocity of the deforming box as the forces see it.  A template: for_law
+    compiles it per law."""
     i = cuda.grid(1)
     if i >= n:
         return
@@ -452,6 +455,36 @@ def reduce(offsets, values, out):
 
 
 # ---------------------------------------------------------------------- neighbour list
+@cuda.jit(**_OPTIONS)
+def user_places(n, ints, place):
+    """place[u] = the device index of the grain of user index u (ints[ORDER]'s inverse)."""
+    i = cuda.grid(1)
+    if i < n:
+        place[ints[ORDER, i]] = i
+
+
+@cuda.jit(**_OPTIONS)
+def carry_history(n, old_place, old_nbr, old_count, old_history, nbr, ints, history):
+    """Per-pair history across a rebuild: each slot k of grain i (< n) of the new list takes
+    the history of the slot of the same partner among its grain's slots in the old list
+    (old_nbr, old_count, old_history in the old device order; old_place[u]: the old index
+    of the grain of user index u, user_places), zeros for a pair new to the list.  Each
+    side keeps its own row (seen from its grain), so nothing changes sign."""
+    i = cuda.grid(1)
+    if i >= n:
+        return
+    oi = old_place[ints[ORDER, i]]
+    for k in range(ints[NCOUNT, i]):
+        oj = old_place[ints[ORDER, nbr[k, i]]]
+        found = -1
+        for m in range(old_count[oi]):
+            if old_nbr[m, oi] == oj:
+                found = m
+                break
+        for h in range(history.shape[1]):
+            history[k, h, i] = old_history[found, h, oi] if found >= 0 else 0.0
+
+
 @cuda.jit(**_OPTIONS)
 def zero_memory(n, memory):
     """memory[:, :, i] = 0 for every grain i < n (a new list's pairs have no history)."""
@@ -691,8 +724,8 @@ def neighbours(n, g, ints, frame, periodic, counts, fgrid, start, items, skin, n
 # benchmarks/cuda_compile.py compiles without a GPU; tests/test_cuda_compile.py checks that
 # the engine's launches match them.
 SIGNATURES = {
-    "steps": signature("i4[,] i4[,] i8 i8 f8 f8 f8[,] i4[,] f8[,,] f8[,] i4[,] i1[,,] f4[,,] f8[,,] f8[,]"),
-    "pairs": signature("i8 i4[,] i8 f8[,] i4[,] f8[,] f8[,] i4[,] i1[,,] f4[,,] f8[,,]"),
+    "steps": signature("i4[,] i4[,] i8 i8 f8 f8 f8[,] i4[,] f8[,,] f8[,] i4[,] i1[,,] f4[,,] f8[,,] f8[,,] f8[,]"),
+    "pairs": signature("i8 i4[,] i8 f8 f8[,] i4[,] f8[,] f8[,] i4[,] i1[,,] f4[,,] f8[,,] f8[,,]"),
     "forces": signature("i8 i4[,] i8 f8 f8[,] i4[,] i4[,] f8[,,] f8[,] f8"),
     "integrate": signature("i8 i4[,] i8 f8 i8 f8[,] i4[,] f8[,] f8[,]"),
     "close_pairs": signature("i8 f8 f8[,] i4[,] f8[,] f8[,] i4[,] i1[,,] f4[,,] f8[,]"),
@@ -702,6 +735,8 @@ SIGNATURES = {
     "bounds": signature("i8 f8[,] i4[,] f8[,] f8[,]"),
     "bin_count": signature("i8 f8[,] i4[,] f8[,] u1[,] i8[,] f8[,] i8[] i8[]"),
     "zero_memory": signature("i8 f4[,,]"),
+    "user_places": signature("i8 i4[,] i4[]"),
+    "carry_history": signature("i8 i4[] i4[,] i4[] f8[,,] i4[,] i4[,] f8[,,]"),
     "zero_counts": signature("i8 i8[]"),
     "reorder": signature("i8 i8[] f8[,] f8[,] i4[,] i4[,] i8[,] i8[,] f8[,] f8[,]"),
     "scan_tiles": signature("i8 i8[] i8[] i8[]"),
@@ -710,3 +745,41 @@ SIGNATURES = {
     "bin_sort": signature("i8 i8[] i8[]"),
     "neighbours": signature("i8 f8[,] i4[,] f8[,] u1[,] i8[,] f8[,] i8[] i8[] f8 i4[,] i1[,,] i8[]"),
 }
+
+
+# ---------------------------------------------------------------------- the kernels of a law
+LAW_KERNELS = {"pairs": _OPTIONS, "steps": _STEPS_OPTIONS, "close_pairs": _OPTIONS}  # the templates above
+HISTORY_KERNELS = ("user_places", "carry_history")  # launched only for a law with per-pair history
+_BY_LAW: dict = {}
+
+
+def for_law(module):
+    """The kernels that call a contact law (LAW_KERNELS: pairs, steps, close_pairs) for the
+    law module ``module`` (adem.model.law), built once per law: a namespace of them and of
+    the law's device functions (pair, closing, history_of, set_history, params).  Each is
+    its template above rebuilt with this module's globals, in which _params (the law's
+    adem.model.law.row_reader), _pair, _closing, _history_of and _set_history are the law's
+    functions compiled for CUDA (adem.model.law.compiled): the law is written once for both
+    backends, and every law gets kernels of its own."""
+    if module.__name__ not in _BY_LAW:
+        device = law.compiled(module, "cuda")
+        scope = dict(globals())
+        scope.update(_params=cuda.jit(device=True)(law.row_reader(module.Params)), _pair=device["pair_interaction"],
+                     _closing=device["closing_power"], _history_of=device["history_of"],
+                     _set_history=device["set_history"])
+
+        def rebuilt(fn):
+            return types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__)
+
+        scope["_pair_slot"] = cuda.jit(device=True)(rebuilt(_pair_slot))
+        _BY_LAW[module.__name__] = types.SimpleNamespace(
+            module=module, pair=scope["_pair"], closing=scope["_closing"], history_of=scope["_history_of"],
+            set_history=scope["_set_history"], params=scope["_params"],
+            **{name: cuda.jit(**options)(rebuilt(globals()[name])) for name, options in LAW_KERNELS.items()})
+    return _BY_LAW[module.__name__]
+
+
+def kernel(name: str, module=contact):
+    """The compiled kernel ``name`` of SIGNATURES; one that calls the law (LAW_KERNELS):
+    that of the law module ``module`` (default the seed's)."""
+    return getattr(for_law(module), name) if name in LAW_KERNELS else globals()[name]
