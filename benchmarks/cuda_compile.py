@@ -4,15 +4,17 @@
     python benchmarks/cuda_compile.py --arch sm_90 --out results/ptx
     python benchmarks/cuda_compile.py --arch sm_90 --json        # one JSON line a kernel
 
-Each kernel of adem.engine.cuda.kernels (argument types: kernels.SIGNATURES) goes through
+Each kernel of adem.engine.cuda.kernels (argument types: kernels.SIGNATURES; those that call
+the contact law, kernels.LAW_KERNELS, once for every law: named "<kernel>" for the seed's
+law and "<kernel>/<law module>" for the others, e.g. "pairs/jkr_wada") goes through
 numba-cuda's compile_ptx against this machine's libNVVM, with the engine's own options
 (compiling.py: no FMA contraction, launch bounds, no LTO), into OUT/<kernel>.ptx; then
 ``ptxas -arch=<arch> -v`` assembles it.  Printed per kernel: registers a thread, spill
 stores and loads [bytes], stack frame [bytes], the fused multiply-adds in the PTX
 (``fma.rn.f64`` / ``fma.rn.f32`` lines; ptxas -v does not report them, and with explicit
 ``.rn`` rounding on every mul / add ptxas may not fuse them either) and the compile time.
-Exit status 1 if a kernel has a spill or an FMA, or the pair kernel needs more than
-PAIR_REGISTERS registers.
+Exit status 1 if a kernel has a spill or an FMA, or a pair kernel needs more registers than
+its launch bounds allow (65536 / (threads · blocks an SM): 128, or 170 for kernels.WIDE_LAWS).
 
 Needs libNVVM (numba-cuda finds it) and ptxas (PATH, $CUDA_HOME/bin, /usr/local/cuda*/bin),
 not a GPU nor libnvrtc: numba-cuda asks the current device (for device functions) and NVRTC
@@ -40,8 +42,7 @@ SRC = Path(__file__).resolve().parent.parent / "src"
 if str(SRC) not in sys.path:
     sys.path.insert(0, str(SRC))
 
-PAIR_REGISTERS = 128  # the most registers a thread the pair kernels may use (compiling.py)
-PAIR_KERNELS = ("pairs", "forces")  # (steps, all phases in one, is sized for 170: compiling.py)
+PAIR_KERNELS = ("pairs", "forces")  # and pairs/<law> (steps, all phases in one, is sized for 170: compiling.py)
 
 
 def toolkit_file(*parts: str) -> str | None:
@@ -113,9 +114,26 @@ def ptxas_report(ptx_path: Path, arch: str) -> dict:
             "spill_loads": number(r"(\d+) bytes spill loads"), "stack": number(r"(\d+) bytes stack frame")}
 
 
+def kernel_names() -> list[tuple[str, object, str]]:
+    """(row name, law module, kernel name) of every kernel compiled: kernels.SIGNATURES in
+    order, each of kernels.LAW_KERNELS once a law (the seed's first, named plainly)."""
+    import importlib
+
+    from adem.engine.cuda import kernels
+    from adem.model import contact, law
+
+    laws = [contact] + [importlib.import_module(m) for m in law.LAWS.values() if m != contact.__name__]
+    out = []
+    for name in kernels.SIGNATURES:
+        for module in laws if name in kernels.LAW_KERNELS else laws[:1]:
+            label = name if module is contact else f"{name}/{module.__name__.rsplit('.', 1)[-1]}"
+            out.append((label, module, name))
+    return out
+
+
 def compile_kernels(arch: str, out: Path) -> list[dict]:
-    """Every kernel of kernels.SIGNATURES compiled for ``arch`` ("sm_90") into out/<kernel>.ptx,
-    with its ptxas report and PTX FMA counts."""
+    """Every kernel (kernel_names) compiled for ``arch`` ("sm_90") into out/<row name>.ptx
+    ("/" written "."), with its ptxas report and PTX FMA counts."""
     from numba import cuda
 
     from adem.engine.cuda import kernels
@@ -124,30 +142,32 @@ def compile_kernels(arch: str, out: Path) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     with _offline(cc):
-        for name, sig in kernels.SIGNATURES.items():
-            kernel = getattr(kernels, name)
+        for label, module, name in kernel_names():
+            kernel, sig = kernels.kernel(name, module), kernels.SIGNATURES[name]
             options = kernel.targetoptions
             t0 = time.perf_counter()
             ptx, _ = cuda.compile_ptx(kernel.py_func, sig, cc=cc, launch_bounds=options.get("launch_bounds"))
             seconds = time.perf_counter() - t0
-            path = out / f"{name}.ptx"
+            path = out / f"{label.replace('/', '.')}.ptx"
             path.write_text(ptx)
-            rows.append({"kernel": name, **ptxas_report(path, arch), "fma_f64": ptx.count("fma.rn.f64"),
+            rows.append({"kernel": label, **ptxas_report(path, arch), "fma_f64": ptx.count("fma.rn.f64"),
                          "fma_f32": ptx.count("fma.rn.f32"), "arguments": len(sig),
                          "launch_bounds": options.get("launch_bounds"), "compile_seconds": round(seconds, 2)})
     return rows
 
 
 def problems(rows: list[dict]) -> list[str]:
-    """What the engine must not have: spills, FMAs, a pair kernel over PAIR_REGISTERS."""
+    """What the engine must not have: spills, FMAs, a pair kernel over its launch bounds' registers."""
     out = []
     for r in rows:
         if r["spill_stores"] or r["spill_loads"]:
             out.append(f"{r['kernel']}: spills ({r['spill_stores']} B stores, {r['spill_loads']} B loads)")
         if r["fma_f64"] or r["fma_f32"]:
             out.append(f"{r['kernel']}: {r['fma_f64']} fma.rn.f64, {r['fma_f32']} fma.rn.f32 in its PTX")
-        if r["kernel"] in PAIR_KERNELS and r["registers"] > PAIR_REGISTERS:
-            out.append(f"{r['kernel']}: {r['registers']} registers > {PAIR_REGISTERS}")
+        if r["kernel"].split("/")[0] in PAIR_KERNELS:
+            threads, blocks = r["launch_bounds"]
+            if r["registers"] > 65536 // (threads * blocks):
+                out.append(f"{r['kernel']}: {r['registers']} registers > {65536 // (threads * blocks)}")
     return out
 
 
@@ -167,10 +187,10 @@ def main(argv=None) -> int:
         for r in rows:
             print(json.dumps(r))
     else:
-        print(f"{'kernel':<14}{'args':>5}{'regs':>6}{'spill st/ld [B]':>17}{'stack [B]':>11}"
+        print(f"{'kernel':<20}{'args':>5}{'regs':>6}{'spill st/ld [B]':>17}{'stack [B]':>11}"
               f"{'fma f64/f32':>13}{'compile [s]':>13}   ({args.arch})")
         for r in rows:
-            print(f"{r['kernel']:<14}{r['arguments']:>5}{r['registers']:>6}"
+            print(f"{r['kernel']:<20}{r['arguments']:>5}{r['registers']:>6}"
                   f"{str(r['spill_stores']) + '/' + str(r['spill_loads']):>17}{r['stack']:>11}"
                   f"{str(r['fma_f64']) + '/' + str(r['fma_f32']):>13}{r['compile_seconds']:>13}")
     bad = problems(rows)

@@ -749,6 +749,9 @@ SIGNATURES = {
 
 # ---------------------------------------------------------------------- the kernels of a law
 LAW_KERNELS = {"pairs": _OPTIONS, "steps": _STEPS_OPTIONS, "close_pairs": _OPTIONS}  # the templates above
+# the laws whose pair kernel needs more than 128 registers (benchmarks/cuda_compile.py: the
+# JKR + Wada law's spills 148 B there): sized like steps, for 3 blocks an SM (at most 170)
+WIDE_LAWS = ("adem.model.jkr_wada",)
 HISTORY_KERNELS = ("user_places", "carry_history")  # launched only for a law with per-pair history
 _BY_LAW: dict = {}
 
@@ -775,7 +778,8 @@ def for_law(module):
         _BY_LAW[module.__name__] = types.SimpleNamespace(
             module=module, pair=scope["_pair"], closing=scope["_closing"], history_of=scope["_history_of"],
             set_history=scope["_set_history"], params=scope["_params"],
-            **{name: cuda.jit(**options)(rebuilt(globals()[name])) for name, options in LAW_KERNELS.items()})
+            **{name: cuda.jit(**(_STEPS_OPTIONS if name == "pairs" and module.__name__ in WIDE_LAWS else options))(
+                rebuilt(globals()[name])) for name, options in LAW_KERNELS.items()})
     return _BY_LAW[module.__name__]
 
 
