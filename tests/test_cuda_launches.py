@@ -86,3 +86,25 @@ def test_grains_sorted_by_cell_on_the_device_are_handed_back_in_the_users_order(
     np.testing.assert_allclose(np.sort(pg[2]), np.sort(pc[2]), rtol=1e-9, atol=1e-12 * R)
     np.testing.assert_allclose(gpu.engine.stability_loads(), cpu.engine.stability_loads(), rtol=1e-12)
 
+
+
+def test_a_law_with_history_launches_its_own_kernels_with_the_compiled_signatures(monkeypatch):
+    # the JKR + Wada law: its kernels (kernels.for_law), the history's two at a rebuild
+    seen = []
+    go = CudaEngine._go
+
+    def recorded(self, kernel, shape, *args):
+        seen.append((kernel, tuple(numba.typeof(a) for a in args)))
+        go(self, kernel, shape, *args)
+
+    monkeypatch.setattr(CudaEngine, "_go", recorded)
+    sim = adem.Simulation(colliding_pair(0.1), dt=DT, backend="cuda", contact=adem.Contact("jkr", "wada"))
+    sim.engine.persistent = False
+    sim.run(2)
+    sim.engine.rebuild()
+    own = kernels.for_law(adem.Contact("jkr", "wada").module())
+    for kernel, types in seen:
+        assert types == kernels.SIGNATURES[kernel.__name__], kernel.__name__
+        if kernel.__name__ in kernels.LAW_KERNELS:
+            assert kernel is getattr(own, kernel.__name__)
+    assert set(kernels.HISTORY_KERNELS) <= {kernel.__name__ for kernel, _ in seen}
