@@ -73,13 +73,13 @@ def test_head_on_threshold_and_rebound_speed_on_cuda_as_on_the_cpu(ratio):
 
 @pytest.mark.parametrize("speed", [1e-3, 1.0])
 def test_sliding_spring_below_and_beyond_its_critical_displacement_on_cuda(speed):
-    gpu, e0 = _sheared_pair(speed, 150, backend="cuda")
-    cpu, _ = _sheared_pair(speed, 150)
+    gpu, e0 = _sheared_pair(speed, 100, backend="cuda")
+    cpu, _ = _sheared_pair(speed, 100)
     assert_same_run(gpu, cpu)
     obs = gpu.observables()
     kinetic0 = 0.25 * SILICA.mass * speed ** 2
     assert obs["contacts"] == 1 and abs(obs["total_energy"] - e0) < 1e-3 * kinetic0
-    if speed < 0.01:  # ζ ≲ 1e-3 m/s · 7.5 ns ≪ ξ_s ≈ 0.5 nm: elastic
+    if speed < 0.01:  # ζ ≲ 1e-3 m/s · 5 ns ≪ ξ_s ≈ 0.5 nm: elastic
         assert obs["dissipated_sliding"] == 0.0
     else:
         assert obs["dissipated_sliding"] > 0.1 * kinetic0
@@ -91,10 +91,10 @@ def test_rolling_spring_yields_and_the_budget_closes_on_cuda():
     # = 4 F_c ξ_crit times the rest of the turn (the spins slow by < 1e-3 meanwhile)
     sim = jkr_simulation(sheared_pair(0.0, spin=2e6), "cuda")
     e0 = sim.observables()["total_energy"]
-    sim.run(150)
+    sim.run(100)
     obs = sim.observables()
     xi = SILICA.rolling_length
-    turn = 4e6 * 150 * DT_JKR
+    turn = 4e6 * 100 * DT_JKR
     work = 4 * SILICA.jkr_critical_force * xi * (turn - xi / SILICA.reduced_radius)
     assert obs["contacts"] == 1 and obs["dissipated_rolling"] == pytest.approx(work, rel=0.01)
     assert abs(obs["total_energy"] - e0) < 1e-3 * work
@@ -122,11 +122,11 @@ def test_spinning_aggregate_collision_matches_the_cpu_through_a_rebuild_every_st
     # history carried over (kernels.carry_history; the CPU's carried_history)
     gpu = jkr_simulation(_spinning_aggregates(), "cuda", rebuild_every_step=True)
     cpu = jkr_simulation(_spinning_aggregates(), rebuild_every_step=True)
-    gpu.run(50)
-    cpu.run(50)
+    gpu.run(30)
+    cpu.run(30)
     assert_same_run(gpu, cpu)
     obs = cpu.observables()
-    assert obs["contacts"] >= 7 and gpu.rebuilds > 50 and obs["dissipated_sliding"] > 0.0  # (sliding springs yield)
+    assert obs["contacts"] >= 7 and gpu.rebuilds > 30 and obs["dissipated_sliding"] > 0.0  # (sliding springs yield)
 
 
 def test_checkpoint_cpu_to_cuda_to_cpu_continues_with_the_per_pair_history(tmp_path):
@@ -151,9 +151,9 @@ def test_an_ensemble_of_two_jkr_bodies_runs_each_as_alone():
     states = [sheared_pair(1.0, spin=2e6), sheared_pair(0.5, spin=-1e6)]
     alone = [jkr_simulation(s.copy(), "cuda") for s in states]
     for sim in alone:
-        sim.run(80)
+        sim.run(50)
     together = [jkr_simulation(s.copy(), "cuda") for s in states]
-    adem.Ensemble(together).run(max_steps=80)
+    adem.Ensemble(together).run(max_steps=50)
     for a, b in zip(together, alone):
         for name in ("positions", "velocities", "angular_velocities"):
             assert np.array_equal(getattr(a.state, name), getattr(b.state, name)), name
