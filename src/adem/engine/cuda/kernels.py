@@ -2,13 +2,15 @@
 
 A full neighbour list: each listed slot of grain i is evaluated from i's side by a thread
 of its own (_pair_slot), with the very functions of the contact law compiled as device
-functions (adem.model.law.compiled: _pair, _closing below; no second copy of the law), its
+functions (adem.model.law.compiled; no second copy of the law: the kernels that call it
+are templates compiled once a law, for_law at the end), its
 result read by name (adem.model.layout), into the slot's own rows of pair_out (PAIR);
 then grain i's thread sums its slots in slot order (_sums) and writes only its own rows,
 so the result needs no atomics and is bitwise reproducible on a given GPU.  The
 pair's other grain evaluates the same pair from its side; with the separation taken from
 the lower index (``_separation``) the two evaluations are exact mirrors (IEEE rounding is
-symmetric in sign, and compiling.py turns FMA contraction off), so Newton's third law
+symmetric in sign, and compiling.py turns FMA contraction off; a law with history must
+be its own mirror with its ANTISYMMETRIC history rows negated), so Newton's third law
 holds bitwise.  Quantities of a pair (energies, dissipated power, the deforming box's
 power, contact count) are counted on the side of its lower index.
 
