@@ -158,3 +158,17 @@ def test_an_ensemble_of_two_jkr_bodies_runs_each_as_alone():
         for name in ("positions", "velocities", "angular_velocities"):
             assert np.array_equal(getattr(a.state, name), getattr(b.state, name)), name
         assert a.observables()["total_energy"] == b.observables()["total_energy"]
+
+
+def test_contact_forces_of_a_cuda_run_add_up_to_its_forces():
+    # Simulation.contact_forces (the stress) from the CUDA engine's checkpoint arrays: its
+    # pair_history seen from pair_i, as the CPU engine's (the sliding spring's sign)
+    law = adem.Contact("jkr", "wada", wada=adem.model.material.WadaParameters(viscoelastic_time=1e-11))
+    sim = jkr_simulation(sheared_pair(1.0, spin=2e6), "cuda", contact=law)
+    sim.run(30)
+    i, j, r, force = sim.contact_forces()   # force on j from i
+    on = np.zeros((len(sim.state), 3))
+    np.add.at(on, j, force)
+    np.add.at(on, i, -force)
+    assert len(i) == 1
+    np.testing.assert_allclose(on, sim.forces, rtol=0, atol=1e-6 * np.abs(force).max())
