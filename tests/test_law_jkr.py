@@ -187,3 +187,17 @@ def test_head_on_sticking_threshold_and_rebound_speed_of_two_jkr_grains():
         lost = 0.5 * mu * (v * v - v_out * v_out)
         assert abs(lost - w) <= 13 / 9 * F_C * v * dt
         assert v_out == pytest.approx(math.sqrt(v * v - v_c * v_c), rel=0.02)
+
+
+def test_cube_root_is_exact_to_rounding_over_its_stated_range():
+    z = np.concatenate([np.geomspace(1e-7, 1e7, 4001), [1.0, 1.0 / 36.0, 8.0, 0.125]])
+    got = np.array([jkr.cube_root(v) for v in z])
+    assert np.max(np.abs(got / np.cbrt(z) - 1.0)) < 1e-15
+    assert jkr.cube_root(8.0) == 2.0 and jkr.cube_root(1.0) == 1.0
+
+
+def test_equilibrium_radius_scaled_from_another_pair_is_that_pairs_own():
+    for ratio in (1.0, 0.9, 0.5, 0.1, 1e-3, 2.0):
+        own = jkr.jkr_equilibrium_radius(GAMMA, ratio * R_RED, MODULUS)
+        assert jkr.jkr_equilibrium_radius_scaled(A0, R_RED, ratio * R_RED) == pytest.approx(own, rel=2e-15)
+    assert jkr.jkr_equilibrium_radius_scaled(A0, R_RED, R_RED) == A0

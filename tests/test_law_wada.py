@@ -5,11 +5,10 @@ import ast
 import inspect
 import math
 
-import numba
 import numpy as np
 import pytest
 
-from adem.model import contact, jkr, wada
+from adem.model import contact, jkr, jkr_wada, law, wada
 
 RADIUS = 0.6e-6
 R_RED = 0.5 * RADIUS
@@ -220,10 +219,11 @@ def test_law_functions_compile_with_numba_to_the_same_numbers():
         (wada.rolling_torque, (0.0, 0.6, 0.8, 1e-9, 2e-9, -1e-9, R_RED)),
         (wada.to_tangent_plane, (1e-10, 2e-10, 3e-10, 0.0, 0.6, 0.8)),
         (wada.turn_about_normal, (1e-10, 2e-10, 3e-10, 0.0, 0.6, 0.8, 0.1)),
+        (jkr.cube_root, (0.07,)), (jkr.jkr_equilibrium_radius_scaled, (A0, R_RED, 0.3 * R_RED)),
     ]
+    kernels = law.compiled(jkr_wada)  # the law's functions as the kernels compile them (calls between them too)
     for func, args in cases:
-        compiled = numba.njit(error_model="numpy")(func)
-        assert compiled(*args) == pytest.approx(func(*args), rel=1e-14, abs=1e-300), func.__name__
+        assert kernels[func.__name__](*args) == pytest.approx(func(*args), rel=1e-14, abs=1e-300), func.__name__
 
 
 def test_silica_is_unchanged_and_the_presets_carry_their_published_numbers():
@@ -263,3 +263,12 @@ def test_wada_parameters_reject_bad_values_naming_the_key(key):
         WadaParameters(**{key: -1.0})
     with pytest.raises(TypeError, match=f"WadaParameters.{key}"):
         WadaParameters(**{key: "big"})
+
+
+def test_turn_about_normal_is_the_exact_rotation_to_rounding_for_any_resolved_spin():
+    n = np.array([0.0, 0.6, 0.8])
+    zeta = np.array([1.0, 0.3, -0.225]) * 1e-10  # ⟂ n
+    for angle in (0.0, 1e-7, -3e-4, 0.02, 0.3, -0.45):
+        got = np.array(wada.turn_about_normal(*zeta, *n, angle))
+        want = math.cos(angle) * zeta + math.sin(angle) * np.cross(n, zeta)
+        assert np.max(np.abs(got - want)) < 3e-16 * np.linalg.norm(zeta), angle

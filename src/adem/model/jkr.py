@@ -62,6 +62,32 @@ def jkr_overlap(a, a0, r_red):
     return (a * a - 2.0 / 3.0 * math.sqrt(a0 * a0 * a0 * a)) / r_red
 
 
+def cube_root(z):
+    """z^(1/3) for z > 0 without ``pow`` (which a SIMD loop runs lane by lane): the guess
+    z^(5/16) = z^(1/4) z^(1/16) from four square roots, then three Halley steps
+    y ← y (y³ + 2z)/(2y³ + z), each cubing the relative error.  Correct to 1e-15 relative
+    (rounding) for 1e-7 ≤ z ≤ 1e7 (tested); the error grows outside that range.
+    """
+    g = math.sqrt(math.sqrt(z))
+    y0 = g * math.sqrt(math.sqrt(g))
+    c0 = y0 * y0 * y0
+    y1 = y0 * (c0 + 2.0 * z) / (2.0 * c0 + z)
+    c1 = y1 * y1 * y1
+    y2 = y1 * (c1 + 2.0 * z) / (2.0 * c1 + z)
+    c2 = y2 * y2 * y2
+    return y2 * (c2 + 2.0 * z) / (2.0 * c2 + z)
+
+
+def jkr_equilibrium_radius_scaled(a0_ref, r_red_ref, r_red):
+    """a0 [m] of a pair of reduced radius R* from a0_ref, that of reduced radius R*_ref:
+    a0 = a0_ref (R*/R*_ref)^(2/3) (a0 ∝ R*^(2/3), :func:`jkr_equilibrium_radius`), with
+    :func:`cube_root` (no ``pow``; to rounding for 3e-4 ≤ R*/R*_ref ≤ 3e3).  The law's
+    Params carry a0 of the largest grains' pair; a monodisperse body gives a0_ref itself.
+    """
+    t = r_red / r_red_ref
+    return a0_ref * cube_root(t * t)
+
+
 def jkr_contact_radius(delta, a0, r_red):
     """Contact radius a(δ) [m] of the stable JKR branch, for δ ≥ −δ_c, in closed form.
 
@@ -72,12 +98,13 @@ def jkr_contact_radius(delta, a0, r_red):
     1/1296 + s³/216 is ≥ 0 on the whole range (0 at δ = −δ_c), so Cardano's formula
     needs no complex arithmetic: u = cbrt(1/36 + sqrt(D)), v = −s/(6u), and
     m = u + v = (1/18) / (u² − uv + v²), the last form free of cancellation at large δ.
-    δ < −δ_c (no JKR contact) is clamped to −δ_c.
+    δ < −δ_c (no JKR contact) is clamped to −δ_c.  The cube root is :func:`cube_root`
+    (exact to rounding up to δ ≈ 10⁵ δ_c).
     """
     s = max(2.0 * r_red * delta / (a0 * a0), _S_BREAK)
-    u = (1.0 / 36.0 + math.sqrt(max(1.0 / 1296.0 + s * s * s / 216.0, 0.0))) ** (1.0 / 3.0)
+    u = cube_root(1.0 / 36.0 + math.sqrt(max(1.0 / 1296.0 + s * s * s * (1.0 / 216.0), 0.0)))
     u2 = u * u
-    m = (1.0 / 18.0) / (u2 + s / 6.0 + s * s / (36.0 * u2))
+    m = (1.0 / 18.0) / (u2 + s * (1.0 / 6.0) + s * s / (36.0 * u2))
     w = math.sqrt(2.0 * m)
     y = 0.5 * (w + math.sqrt(max(4.0 / (3.0 * w) - w * w, 0.0)))
     return a0 * y * y

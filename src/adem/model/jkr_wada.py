@@ -26,8 +26,9 @@ import math
 from collections import namedtuple
 
 from .contact import contact_torques, reduced_radius, relative_motion, trapezoid_powers
-from .jkr import (jkr_contact_radius, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
-                  jkr_energy, jkr_equilibrium_radius, jkr_in_contact, jkr_normal_force, viscoelastic_coefficient)
+from .jkr import (cube_root, jkr_contact_radius, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
+                  jkr_energy, jkr_equilibrium_radius, jkr_equilibrium_radius_scaled, jkr_in_contact, jkr_normal_force,
+                  viscoelastic_coefficient)
 from .layout import MEMORY, OUT, Powers, slots
 from .wada import (CRITICAL_TWIST_ANGLE, critical_sliding_displacement, reduced_shear_modulus, rolling_stiffness,
                    rolling_torque, sliding_stiffness, to_tangent_plane, turn_about_normal, twisting_stiffness,
@@ -58,10 +59,12 @@ JkrWadaParams = namedtuple("JkrWadaParams", (
     "damping",           # c = 2 T_vis / ν² [s] of the normal damping c E* a dδ/dt (0: none)
     "lever",             # 0: torque lever arm R_i; 1: R_i − δ/2
     "r_max",             # the largest grain radius [m] (the reach of the law, for the neighbour list)
+    "a0_max",            # a0 of two grains of radius r_max [m] (a pair's a0 is scaled from it)
 ))
 Params = JkrWadaParams
 
-COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "trapezoid_powers", "jkr_contact_radius",
+COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "trapezoid_powers", "cube_root",
+            "jkr_equilibrium_radius_scaled", "jkr_contact_radius",
             "jkr_critical_force", "jkr_critical_overlap", "jkr_damping_force", "jkr_energy", "jkr_equilibrium_radius",
             "jkr_in_contact", "jkr_normal_force", "critical_sliding_displacement", "rolling_stiffness",
             "rolling_torque", "sliding_stiffness", "to_tangent_plane", "turn_about_normal", "twisting_stiffness",
@@ -76,12 +79,13 @@ def parameters(material, lever: float, inv_bound: float, contact=None, r_max: fl
     from .material import WadaParameters
 
     w = WadaParameters() if contact is None or contact.wada is None else contact.wada
+    r_top = float(material.radius if r_max is None else r_max)
     return Params(float(material.reduced_modulus), float(material.surface_energy), float(material.poisson_ratio),
                   float(reduced_shear_modulus(material.youngs_modulus, material.poisson_ratio)),
                   float(material.rolling_length), float(CRITICAL_TWIST_ANGLE), float(w.rolling_stiffness_scale),
                   float(w.sliding_stiffness_scale), float(w.twisting_stiffness_scale), float(w.sliding_yield_scale),
                   float(viscoelastic_coefficient(w.viscoelastic_time, material.poisson_ratio)), float(lever),
-                  float(material.radius if r_max is None else r_max))
+                  r_top, float(jkr_equilibrium_radius(material.surface_energy, 0.5 * r_top, material.reduced_modulus)))
 
 
 def damping_constants(p: Params) -> tuple[float, float, float]:
@@ -136,7 +140,7 @@ def contact_force(delta, ri, rj, history, f_damp, p):
     if history[HISTORY.jkr_contact] == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     r_red = reduced_radius(ri, rj)
-    a0 = jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus)
+    a0 = jkr_equilibrium_radius_scaled(p.a0_max, 0.5 * p.r_max, r_red)
     f_c = jkr_critical_force(p.surface_energy, r_red)
     a = jkr_contact_radius(delta, a0, r_red)
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
@@ -163,7 +167,7 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
         dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p.lever)
     r_red = reduced_radius(ri, rj)
-    a0 = jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus)
+    a0 = jkr_equilibrium_radius_scaled(p.a0_max, 0.5 * p.r_max, r_red)
     f_c = jkr_critical_force(p.surface_energy, r_red)
     delta_c = jkr_critical_overlap(a0, r_red)
     was = history[HISTORY.jkr_contact]

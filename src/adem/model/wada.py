@@ -130,7 +130,15 @@ def to_tangent_plane(x, y, z, nx, ny, nz):
 def turn_about_normal(x, y, z, nx, ny, nz, angle):
     """A tangential displacement (⟂ n) turned by ``angle`` [rad] about the unit normal n:
     cos α ζ + sin α (n × ζ) [m].  With α = ½ (ω_i + ω_j)·n Δt it follows the pair's common
-    spin about the normal, which the increments dζ, dξ do not see."""
-    c = math.cos(angle)
-    s = math.sin(angle)
+    spin about the normal, which the increments dζ, dξ do not see.
+
+    cos α and sin α are their Taylor series to α¹² and α¹³ (Horner), not ``sincos``, which
+    a SIMD loop calls lane by lane: the truncation is below α¹⁴/14! (< 2·10⁻¹⁶ for
+    |α| ≤ 0.45 rad, far above any resolved step's spin), so the rotation is exact to
+    rounding there; at |α| = 1 rad it is 10⁻¹¹."""
+    a2 = angle * angle
+    c = 1.0 - a2 * (1.0 / 2.0) * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0) * (
+        1.0 - a2 * (1.0 / 56.0) * (1.0 - a2 * (1.0 / 90.0) * (1.0 - a2 * (1.0 / 132.0))))))
+    s = angle * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0) * (
+        1.0 - a2 * (1.0 / 72.0) * (1.0 - a2 * (1.0 / 110.0) * (1.0 - a2 * (1.0 / 156.0)))))))
     return (c * x + s * (ny * z - nz * y), c * y + s * (nz * x - nx * z), c * z + s * (nx * y - ny * x))
