@@ -17,7 +17,7 @@ import numpy as np
 from ._version import __version__
 from .engine import BACKENDS, base, engine_class
 from .model import law
-from .model.material import Material, equilibrium_overlap
+from .model.material import Material
 from .state import State
 
 __all__ = ["Simulation", "SimulationUnstable"]
@@ -27,7 +27,7 @@ FRICTION_SCHEMES = ("explicit", "limited")
 # The "limited" friction keeps the bound S of contact.stability_loads on Δt λ below this
 # (the explicit viscous update is stable for Δt λ < 2).
 STABILITY_BOUND = 1.9
-MAX_DT_OMEGA = 0.5  # largest Δt·ω of a bond at δ_eq accepted (50 ps gives 0.03; docs/model.md, "Time step")
+MAX_DT_OMEGA = 0.5  # largest Δt·ω of the law's stiffest mode accepted (seed law at 50 ps: 0.03; docs/model.md, "Time step")
 
 
 class SimulationUnstable(RuntimeError):
@@ -47,7 +47,8 @@ class Simulation:
     state : State (mobile and immobile grains).  wall : optional State of immobile grains
         appended to ``state``.  The simulation works on its own copy (``sim.state``): the
         States given are never changed, so one body can start several runs.
-    material : Material (default silica).  dt : time step [s] (default 25 ps, docs/model.md "Time step").
+    material : Material (default silica).  dt : time step [s] (default: the contact law's DEFAULT_DT,
+    25 ps for the seed's law, docs/model.md "Time step"; JKR + Wada: its section there).
     backend : "cpu" (default, Numba kernels) or "cuda" (numba-cuda kernels of the same law on
         one GPU; adem.engine.cuda).  Same state, observables and checkpoints on both.
     skin : Verlet skin [m] (default 0.1 R); the list is rebuilt when a grain has moved
@@ -77,7 +78,7 @@ class Simulation:
         ``observables()["work_box"]`` is the work the deformation has done; ``state.box``
         holds the lengths now.  Both backends.
     rebuild_every_step : rebuild the neighbour list at every step (for checks).
-    check_time_step : refuse a dt that cannot resolve a bond's oscillation (Δt ω > 0.5).
+    check_time_step : refuse a dt that cannot resolve the law's stiffest mode (Δt ω > 0.5).
 
     Immobile grains move at the velocity they have (prescribed motion: a wall at rest, a
     piston), never moved by forces; ``group_force`` and ``group_work`` give the force on a
@@ -88,7 +89,7 @@ class Simulation:
     class owns the state, the observers, save/load, the checks and the instability guard.
     """
 
-    def __init__(self, state: State, material: Material | None = None, dt: float = 2.5e-11, *,
+    def __init__(self, state: State, material: Material | None = None, dt: float | None = None, *,
                  wall: State | None = None, backend: str = "cpu", skin: float | None = None,
                  threads: int | None = None, lever_arm: str = "radius", friction: str = "limited",
                  max_initial_overlap: float = 0.01, max_overlap: float = 0.5,
@@ -96,8 +97,8 @@ class Simulation:
                  contact: law.Contact | None = None, _checkpoint: dict | None = None):
         if not isinstance(state, State):
             raise TypeError(f"state must be an adem.State, got {type(state).__name__}")
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite time step > 0 s, got {dt!r}")
+        if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite time step > 0 s (or None: the contact law's default), got {dt!r}")
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if friction not in FRICTION_SCHEMES:
@@ -114,7 +115,10 @@ class Simulation:
         self.state = State.concatenate([state, wall], renumber=False) if wall is not None else state.copy()
         if len(self.state) == 0:
             raise ValueError("state has no grains")
-        self.dt = float(dt)
+        self.contact = law.Contact() if contact is None else contact
+        if not isinstance(self.contact, law.Contact):
+            raise TypeError(f"contact must be an adem.Contact, got {type(self.contact).__name__}")
+        self.dt = float(self.contact.module().DEFAULT_DT if dt is None else dt)
         self.backend = backend
         self.skin = 0.1 * self.material.radius if skin is None else float(skin)
         if not (math.isfinite(self.skin) and self.skin > 0):
@@ -124,15 +128,11 @@ class Simulation:
         self.max_overlap = float(max_overlap)
         self.rebuild_every_step = bool(rebuild_every_step)
         self.check_time_step = bool(check_time_step)
-        if check_time_step:
-            self._check_time_step()
-
-        self.contact = law.Contact() if contact is None else contact
-        if not isinstance(self.contact, law.Contact):
-            raise TypeError(f"contact must be an adem.Contact, got {type(self.contact).__name__}")
         self.params = self.contact.parameters(self.material, LEVER_ARMS[lever_arm],
                                               1.0 / STABILITY_BOUND if friction == "limited" else 0.0,
                                               float(self.state.radii.max()))
+        if check_time_step:
+            self._check_time_step()
         n = len(self.state)
         self._observers: list[_Observer] = []
         if _checkpoint is None:
@@ -215,21 +215,21 @@ class Simulation:
         self._observers.append(_Observer(callback, every))
 
     def _check_time_step(self) -> None:
-        """Refuse a Δt at which velocity Verlet cannot follow a bond's oscillation: the
-        stiffness 2 M a of a bond at δ_eq between the two lightest grains must satisfy
-        Δt ω < MAX_DT_OMEGA (Verlet itself turns unstable at Δt ω = 2)."""
+        """Refuse a Δt at which velocity Verlet cannot follow the contact law's stiffest mode
+        (its module's ``stiffest_mode``: for the seed's law a bond at δ_eq, for JKR + Wada
+        the JKR normal oscillation or a spring) between the two lightest mobile grains:
+        Δt ω must stay below MAX_DT_OMEGA (Verlet itself turns unstable at Δt ω = 2)."""
         s = self.state
         mobile = ~s.immobile
         if not np.any(mobile):
             return
         k = int(np.argmin(np.where(mobile, s.masses, np.inf)))
-        r_red = 0.5 * s.radii[k]
-        delta = equilibrium_overlap(self.material.reduced_modulus, r_red, self.material.gamma_eff)
-        stiffness = 2.0 * self.material.reduced_modulus * math.sqrt(r_red * delta)
-        omega = math.sqrt(stiffness / (0.5 * s.masses[k]))
+        mode, omega = self.contact.module().stiffest_mode(self.params, 0.5 * s.radii[k], s.masses[k])
         if self.dt * omega > MAX_DT_OMEGA:
-            raise ValueError(f"dt = {self.dt:.3g} s is too large: a bond at δ_eq oscillates at ω = {omega:.3g} rad/s "
-                             f"(period {2 * math.pi / omega:.3g} s); dt must be below {MAX_DT_OMEGA / omega:.3g} s")
+            raise ValueError(f"dt = {self.dt:.3g} s is too large for the contact law {self.contact.normal} + "
+                             f"{self.contact.friction}: its stiffest mode, the {mode} of two of the lightest grains, "
+                             f"has ω = {omega:.3g} rad/s (period {2 * math.pi / omega:.3g} s); dt must be below "
+                             f"{MAX_DT_OMEGA / omega:.3g} s (Δt ω < {MAX_DT_OMEGA})")
 
     def _check_initial_overlaps(self, fraction: float) -> None:
         pi, pj, overlap = self.engine.pair_overlaps()

@@ -45,7 +45,8 @@ import numpy as np
 from numba.typed import List
 
 from .._version import __version__
-from ..model.material import Material, equilibrium_overlap
+from ..model.law import Contact
+from ..model.material import Material
 from ..state import Box, State
 
 __all__ = ["Body", "BuildError", "porous_cuboid", "fractal_aggregate", "fractal_dimension"]
@@ -332,12 +333,15 @@ def _check_count(name: str, value) -> int:
     return int(value)
 
 
-def _grain_geometry(material: Material, radius) -> tuple[float, float]:
-    """(R [m], bond length 2R − δ_eq [m]) of grains of ``material`` with radius ``radius``."""
+def _grain_geometry(material: Material, radius, contact=None) -> tuple[float, float]:
+    """(R [m], bond length 2R − δ [m]) of grains of ``material`` with radius ``radius``, δ the
+    rest overlap of the contact law ``contact`` (an adem.Contact; None: the seed's, δ_eq)."""
     if not isinstance(material, Material):
         raise ValueError(f"material must be an adem.Material, got {type(material).__name__}")
+    if contact is not None and not isinstance(contact, Contact):
+        raise ValueError(f"contact must be an adem.Contact, got {type(contact).__name__}")
     r = material.radius if radius is None else _check_positive("radius", radius)
-    return r, 2.0 * r - equilibrium_overlap(material.reduced_modulus, 0.5 * r, material.gamma_eff)
+    return r, 2.0 * r - (contact or Contact()).module().rest_overlap(material, 0.5 * r)
 
 
 def _grain_volume(radius: float) -> float:
@@ -392,7 +396,7 @@ def _open_state(positions, radius, material):
 # --- public builders ----------------------------------------------------------------
 
 def porous_cuboid(length, width, filling, seed, *, depth=None, material: Material = Material.silica(),
-                  radius=None, units: str = "radii", max_failed_directions: int = 50,
+                  radius=None, contact=None, units: str = "radii", max_failed_directions: int = 50,
                   periodic_z: bool = False) -> Body:
     """A porous slab of prescribed global filling factor, periodic in x and y (and in z
     with ``periodic_z``).
@@ -405,6 +409,8 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     filling: target ⟨φ⟩ = N V_grain / (L_x L_y L_z), in (0, 0.74); N = round(φ V / V_grain)
     seed   : non-negative int seeding the random stream (same seed → same body)
     material, radius : grain material; radius [m] overrides ``material.radius``
+    contact : the adem.Contact the body is for (default the seed's law): bonds sit at its
+             rest overlap (δ_eq; JKR: δ_0 = a0²/(3R*)), where they carry no force
     max_failed_directions : failed directions after which a grain is retired (module docs)
     periodic_z : a body that fills a box periodic in x, y and z (the isotropic compression):
              no confining faces; centres in z ∈ [0, L_z), the minimum image along z too for
@@ -415,7 +421,7 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     periodic=(True, True, True))`` with ``periodic_z``).  Raises :class:`BuildError`
     when every grain is retired before N grains are placed.
     """
-    r, bond = _grain_geometry(material, radius)
+    r, bond = _grain_geometry(material, radius, contact)
     if units not in ("radii", "m"):
         raise ValueError(f"units must be 'radii' or 'm', got {units!r}")
     scale = r if units == "radii" else 1.0
@@ -453,7 +459,7 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     return Body(state=state, seed=seed, parameters=parameters, filling_target=filling)
 
 
-def fractal_aggregate(n, seed, *, material: Material = Material.silica(), radius=None,
+def fractal_aggregate(n, seed, *, material: Material = Material.silica(), radius=None, contact=None,
                       max_failed_directions: int = 50) -> Body:
     """An unconfined aggregate of ``n`` grains grown by the same least-filled attachment.
 
@@ -462,7 +468,7 @@ def fractal_aggregate(n, seed, *, material: Material = Material.silica(), radius
     aggregate's extent by 10R in every direction, so its periodic images never touch.
     Grains are in growth order (what :func:`fractal_dimension` expects).
     """
-    r, bond = _grain_geometry(material, radius)
+    r, bond = _grain_geometry(material, radius, contact)
     n = _check_count("n", n)
     seed = _check_seed(seed)
     max_failed = _check_count("max_failed_directions", max_failed_directions)

@@ -251,18 +251,20 @@ def _ballistic_body(builder, n, seed, positions, r, bond, material) -> Body:
     return Body(state=state, seed=seed, parameters=parameters, filling_target=None)
 
 
-def bpca_aggregate(n, seed, *, material: Material = Material.silica(), radius=None) -> Body:
+def bpca_aggregate(n, seed, *, material: Material = Material.silica(), radius=None, contact=None) -> Body:
     """A BPCA aggregate of ``n`` grains (ballistic particle–cluster aggregation, D_f ≈ 3).
 
     n      : number of grains (int ≥ 1)
     seed   : non-negative int seeding the random stream (same seed → same body)
     material, radius : grain material; radius [m] overrides ``material.radius``
+    contact : the adem.Contact the body is for (default the seed's law): bonds sit at its
+             rest overlap (δ_eq; JKR: δ_0 = a0²/(3R*)), where they carry no force
 
     Returns an open :class:`Body` (no volume, ``filling_target`` None): n mobile grains at rest
     in growth order, every grain after the first bonded at 2R − δ_eq to the grain it hit,
     shifted into a box [m] that exceeds the aggregate by 10R in every direction.
     """
-    r, bond = _grain_geometry(material, radius)
+    r, bond = _grain_geometry(material, radius, contact)
     n = _check_count("n", n)
     seed = _check_seed(seed)
     positions = np.empty((n, 3))
@@ -270,17 +272,19 @@ def bpca_aggregate(n, seed, *, material: Material = Material.silica(), radius=No
     return _ballistic_body("bpca_aggregate", n, seed, positions, r, bond, material)
 
 
-def bcca_aggregate(n, seed, *, material: Material = Material.silica(), radius=None) -> Body:
+def bcca_aggregate(n, seed, *, material: Material = Material.silica(), radius=None, contact=None) -> Body:
     """A BCCA aggregate of ``n`` = 2^K grains (ballistic cluster–cluster aggregation, D_f ≈ 1.95).
 
     n      : number of grains, a power of two (every collision joins two equal clusters)
     seed   : non-negative int seeding the random stream (same seed → same body)
     material, radius : grain material; radius [m] overrides ``material.radius``
+    contact : the adem.Contact the body is for (default the seed's law): bonds sit at its
+             rest overlap (δ_eq; JKR: δ_0 = a0²/(3R*)), where they carry no force
 
     Returns an open :class:`Body` like :func:`bpca_aggregate`'s; grain order: every aligned
     block of 2^k grains (indices j·2^k … (j+1)·2^k − 1) is one cluster of stage k.
     """
-    r, bond = _grain_geometry(material, radius)
+    r, bond = _grain_geometry(material, radius, contact)
     n = _check_count("n", n)
     if n & (n - 1):
         raise ValueError(f"n (the number of grains) must be a power of two (BCCA joins two equal clusters of 2^k grains at every "

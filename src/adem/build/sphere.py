@@ -25,13 +25,15 @@ __all__ = ["porous_sphere"]
 
 
 def porous_sphere(sphere_radius, filling, seed, *, material: Material = Material.silica(), radius=None,
-                  units: str = "radii", max_failed_directions: int = 50) -> Body:
+                  contact=None, units: str = "radii", max_failed_directions: int = 50) -> Body:
     """A porous sphere of prescribed global filling factor.
 
     sphere_radius : R_s, in grain radii (``units="radii"``, default) or metres (``units="m"``)
     filling       : target ⟨φ⟩ = N V_grain / V_sphere, in (0, 0.74); N = round(φ (R_s/R)³)
     seed          : non-negative int seeding the random stream (same seed → same body)
     material, radius : grain material; radius [m] overrides ``material.radius``
+    contact : the adem.Contact the body is for (default the seed's law): bonds sit at its
+             rest overlap (δ_eq; JKR: δ_0 = a0²/(3R*)), where they carry no force
     max_failed_directions : failed directions after which a grain is retired
 
     Returns a :class:`Body` of N mobile grains at rest in growth order, each wholly inside the
@@ -39,7 +41,7 @@ def porous_sphere(sphere_radius, filling, seed, *, material: Material = Material
     ``parameters["centre"]`` [m]; ``body.filling`` is N V_grain / V_sphere.  Raises
     :class:`BuildError` when every grain is retired before N grains are placed.
     """
-    r, bond = _grain_geometry(material, radius)
+    r, bond = _grain_geometry(material, radius, contact)
     if units not in ("radii", "m"):
         raise ValueError(f"units must be 'radii' or 'm', got {units!r}")
     rs = _check_positive("sphere_radius", sphere_radius) * (r if units == "radii" else 1.0)

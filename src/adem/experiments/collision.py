@@ -96,7 +96,8 @@ from scipy.spatial.transform import Rotation
 from ..analysis.collision import (OutcomeThresholds, body_motion, classify_collision, collision_fragments,
                                   coordination_number, filling_factor_gyration, filling_factor_hull)
 from ..build import bcca_aggregate, bpca_aggregate, load_body, porous_sphere
-from ..io.schema import ConfigError, Key, ScenarioConfig, fraction, material_from_config, non_negative, one_of, positive
+from ..io.schema import (ConfigError, Key, ScenarioConfig, contact_from_config, fraction, material_from_config,
+                         non_negative, one_of, positive)
 from ..simulation import Simulation
 from ..state import Box, State
 from . import rundir
@@ -219,13 +220,14 @@ def _body_seed(config: dict, which: str) -> int:
 
 def build_body(config: dict, which: str) -> State:
     """The grains of ``which`` ("target" or "projectile") as built, in an open box."""
-    spec, material = config[which], material_from_config(config)
+    spec, material, law = config[which], material_from_config(config), contact_from_config(config)
     seed = _body_seed(config, which)
-    if spec["shape"] == "sphere":
-        body = porous_sphere(spec["radius"], spec["filling"], seed, material=material,
+    if spec["shape"] == "sphere":  # bonds at the rest overlap of the run's contact law
+        body = porous_sphere(spec["radius"], spec["filling"], seed, material=material, contact=law,
                              max_failed_directions=spec["max_failed_directions"])
     elif spec["shape"] in ("bpca", "bcca"):
-        body = (bpca_aggregate if spec["shape"] == "bpca" else bcca_aggregate)(spec["grains"], seed, material=material)
+        body = (bpca_aggregate if spec["shape"] == "bpca" else bcca_aggregate)(spec["grains"], seed, material=material,
+                                                                              contact=law)
     else:
         state = load_body(spec["file"]).state
         mobile = ~state.immobile

@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import analysis
 from ..build import grain_wall, load_body, porous_cuboid
-from ..io.schema import LATTICE, Key, ScenarioConfig, material_from_config, non_negative, positive
+from ..io.schema import LATTICE, Key, ScenarioConfig, contact_from_config, material_from_config, non_negative, positive
 from ..simulation import Simulation
 from ..state import State
 from . import rundir
@@ -72,7 +72,7 @@ def build_body(config: dict, periodic_z: bool = False) -> State:
     if agg["file"] is not None:
         return load_body(agg["file"]).state
     return porous_cuboid(agg["length"], agg["width"], agg["filling"], agg["seed"], material=material,
-                         max_failed_directions=agg["max_failed_directions"], periodic_z=periodic_z).state
+                         contact=contact_from_config(config), max_failed_directions=agg["max_failed_directions"], periodic_z=periodic_z).state
 
 
 def build_simulation(config: dict, body: State | None = None) -> Simulation:

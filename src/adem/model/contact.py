@@ -77,6 +77,28 @@ def reach(p: Params) -> float:
     return 0.0
 
 
+DEFAULT_DT = 2.5e-11
+"""The law's default time step [s]: 25 ps, chosen by convergence (docs/model.md, "Time step")."""
+
+
+def rest_overlap(material, r_red: float) -> float:
+    """δ_eq [m]: the overlap at which a bond of two grains of reduced radius R* [m] of
+    ``material`` carries no force (Hertz balances the DMT adhesion); the builders bond at it."""
+    from .material import equilibrium_overlap
+
+    return equilibrium_overlap(material.reduced_modulus, r_red, material.gamma_eff)
+
+
+def stiffest_mode(p: Params, r_red: float, mass: float) -> tuple[str, float]:
+    """(name, ω [rad/s]) of the fastest oscillation of a bond between two grains of reduced
+    radius R* [m] and mass ``mass`` [kg] each: the normal one at δ_eq, stiffness
+    df_el/dδ = 2 M a, reduced mass m/2 (the viscous friction is no spring)."""
+    from .material import equilibrium_overlap
+
+    delta = equilibrium_overlap(p.modulus, r_red, p.gamma_eff)
+    return "normal oscillation of a bond at δ_eq", math.sqrt(2.0 * p.modulus * math.sqrt(r_red * delta) / (0.5 * mass))
+
+
 def history_of(p, rows, b, m):
     """No history: ()."""
     return ()

@@ -27,8 +27,8 @@ from collections import namedtuple
 
 from .contact import contact_torques, reduced_radius, relative_motion, trapezoid_powers
 from .jkr import (cube_root, jkr_contact_radius, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
-                  jkr_energy, jkr_equilibrium_radius, jkr_equilibrium_radius_scaled, jkr_in_contact, jkr_normal_force,
-                  viscoelastic_coefficient)
+                  jkr_energy, jkr_equilibrium_radius, jkr_equilibrium_radius_scaled, jkr_equilibrium_stiffness,
+                  jkr_in_contact, jkr_normal_force, viscoelastic_coefficient)
 from .layout import MEMORY, OUT, Powers, slots
 from .wada import (CRITICAL_TWIST_ANGLE, critical_sliding_displacement, reduced_shear_modulus, rolling_stiffness,
                    rolling_torque, sliding_stiffness, to_tangent_plane, turn_about_normal, twisting_stiffness,
@@ -98,6 +98,41 @@ def reach(p: Params) -> float:
     be in contact: δ_c of the largest pair (δ_c grows as R*^(1/3))."""
     r_red = 0.5 * p.r_max
     return jkr_critical_overlap(jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus), r_red)
+
+
+DEFAULT_DT = 1e-10
+"""The law's default time step [s], chosen by convergence (benchmarks/bench_jkr_time_step.py;
+docs/model.md, "The JKR + Wada law", "Time step")."""
+
+
+def rest_overlap(material, r_red: float) -> float:
+    """δ_0 = a0²/(3R*) [m]: the overlap at which a JKR contact of two grains of reduced
+    radius R* [m] of ``material`` carries no force (a = a0); the builders bond at it."""
+    a0 = jkr_equilibrium_radius(material.surface_energy, r_red, material.reduced_modulus)
+    return a0 * a0 / (3.0 * r_red)
+
+
+def stiffest_mode(p: Params, r_red: float, mass: float) -> tuple[str, float]:
+    """(name, ω [rad/s]) of the fastest of the small oscillations of a contact at rest (at
+    δ_0, springs unloaded) between two equal grains of reduced radius R* = R/2 [m] and mass
+    ``mass`` [kg] each (moment of inertia I = (2/5) m R²):
+
+        normal     ω² = k_n/μ,  k_n = dF/dδ = (6/5) E* a0 (jkr.jkr_equilibrium_stiffness), μ = m/2
+        sliding    ω² = k_s (2/m + 2R²/I) = 7 k_s/m   (the contact point moves with v and R ω)
+        rolling    ω² = 2 k_r R*²/I                  (dξ = R* dφ × n, torque R* n × f on each)
+        twisting   ω² = 2 k_t/I
+    """
+    radius = 2.0 * r_red
+    inertia = 0.4 * mass * radius * radius
+    a0 = jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus)
+    f_c = jkr_critical_force(p.surface_energy, r_red)
+    modes = (("JKR normal oscillation at δ_0", jkr_equilibrium_stiffness(p.modulus, a0) / (0.5 * mass)),
+             ("sliding spring", sliding_stiffness(p.shear_red, a0, p.sliding_scale) * (2.0 / mass + 2.0 * radius
+                                                                                      * radius / inertia)),
+             ("rolling spring", 2.0 * rolling_stiffness(f_c, r_red, p.rolling_scale) * r_red * r_red / inertia),
+             ("twisting spring", 2.0 * twisting_stiffness(p.shear_red, a0, p.twisting_scale) / inertia))
+    name, omega2 = max(modes, key=lambda mode: mode[1])
+    return name, math.sqrt(omega2)
 
 
 def history_of(p, rows, b, m):
