@@ -23,7 +23,8 @@ import numpy as np
 
 from .. import analysis
 from ..build import grain_wall, load_body, porous_cuboid
-from ..io.schema import LATTICE, Key, ScenarioConfig, contact_from_config, material_from_config, non_negative, positive
+from ..io.schema import (LATTICE, Key, ScenarioConfig, contact_from_config, material_from_config, non_negative,
+                         positive)
 from ..simulation import Simulation
 from ..state import State
 from . import rundir
