@@ -139,3 +139,28 @@ def test_contact_forces_add_up_to_the_engine_forces_on_every_grain():
     np.add.at(on, i, -force)
     scale = np.abs(force).max()
     np.testing.assert_allclose(on, sim.forces, rtol=0, atol=1e-6 * scale)
+
+
+def test_contact_forces_compiled_are_those_of_the_law_s_plain_function_per_pair():
+    from adem.model import jkr_wada
+    from adem.model.layout import MEMORY
+
+    sim = adem.Simulation(seed.porous_block(1.0), dt=DT_JKR, threads=1, contact=JKR)
+    sim.run(300)
+    i, j, r, force = sim.contact_forces()
+    arrays, _ = sim.engine.checkpoint()
+    order = np.asarray(arrays["order"])
+    pi, pj = order[arrays["pair_i"]], order[arrays["pair_j"]]
+    shifts = np.stack([arrays["shift_x"], arrays["shift_y"], arrays.get("shift_z", np.zeros(len(pi)))], axis=1)
+    x, radii = sim.state.positions, sim.state.radii
+    history, memory = np.asarray(arrays["pair_history"]), np.asarray(arrays["pair_memory"], dtype=np.float64)
+    want = []
+    for k in range(len(pi)):   # the slow reference: the plain Python function, pair by pair
+        rk = x[pj[k]] + shifts[k] - x[pi[k]]
+        d = np.linalg.norm(rk)
+        f_n, fx, fy, fz = jkr_wada.contact_force(radii[pi[k]] + radii[pj[k]] - d, radii[pi[k]], radii[pj[k]],
+                                                 history[k], memory[k, MEMORY.damping], sim.params)
+        if history[k, jkr_wada.HISTORY.jkr_contact] != 0.0:
+            want.append(f_n * rk / d - np.array([fx, fy, fz]))
+    assert len(i) == len(want) > 100
+    np.testing.assert_allclose(force, np.array(want), rtol=1e-12, atol=1e-12 * SILICA.jkr_critical_force)

@@ -275,3 +275,31 @@ def test_peer_code_reads_our_file_and_writes_it_back(tmp_path, program, style):
     for name in ("ids", "images", "immobile", "radii", "velocities", "angular_velocities"):
         np.testing.assert_array_equal(getattr(back, name), getattr(state, name), err_msg=name)
     np.testing.assert_allclose(back.densities, state.densities, rtol=1e-14)   # LAMMPS keeps the mass
+
+
+def test_written_files_carry_the_contact_law(tmp_path):
+    import json
+
+    from adem import Contact
+    from adem.build import bpca_aggregate, save_body
+    from adem.cli import main
+    from adem.model.material import WadaParameters
+
+    law = Contact("jkr", "wada", wada=WadaParameters.seizinger2012())
+    body = bpca_aggregate(12, 1, contact=law)
+    assert body.parameters["contact"] == law.to_dict()
+    save_body(body, tmp_path / "body.h5")
+    assert main(["export", str(tmp_path / "body.h5"), "--format", "lammps-data", "--output",
+                 str(tmp_path / "body.data")]) == 0
+    title = (tmp_path / "body.data").read_text().splitlines()[0]
+    assert "contact law: normal = jkr, friction = wada" in title and '"rolling_stiffness_scale": 8.0' in title
+    assert read_lammps_data(tmp_path / "body.data").n == 12          # still a data file LAMMPS reads
+    write_vtk(body.state, tmp_path / "g.vtk", contact=law.to_dict())
+    vtk_title = (tmp_path / "g.vtk").read_text().splitlines()[1]
+    assert vtk_title.endswith("contact law: normal = jkr, friction = wada") and len(vtk_title) <= 256
+    write_lammps_dump(body.state, tmp_path / "f.dump", contact=law.to_dict())
+    side = json.loads((tmp_path / "f.dump.json").read_text())
+    assert side["contact"] == law.to_dict() and side["contact_label"].startswith("contact law: normal = jkr")
+    assert (tmp_path / "f.dump").read_text().startswith("ITEM: TIMESTEP")
+    write_vtk(body.state, tmp_path / "n.vtk")
+    assert (tmp_path / "n.vtk").read_text().splitlines()[1].endswith("contact law: not recorded")

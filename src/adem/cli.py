@@ -126,21 +126,24 @@ def _cmd_plot(args) -> None:
 
 def _cmd_export(args) -> None:
     from . import io
+    from .io.config import contact_from_config, load_config
     from .experiments import rundir
 
     if os.path.isdir(args.source):
         frames = [rundir.read_frame(p) for p in rundir.frame_paths(os.path.join(args.source, "frames"))]
         if not frames:
             raise FileNotFoundError(f"{args.source}: no frames (not a run folder?)")
+        config_path = os.path.join(args.source, "config.toml")  # the run's contact law, into the files
+        law = (contact_from_config(load_config(config_path)).to_dict() if os.path.exists(config_path) else None)
         if args.format == "lammps-dump":
             out = args.output or os.path.join(args.source, "frames.dump")
             io.write_lammps_dump([f[2] for f in frames], out, steps=[f[0] for f in frames],
-                                 times=[f[1] for f in frames])
+                                 times=[f[1] for f in frames], contact=law)
         elif args.format == "vtk":
             out = args.output or os.path.join(args.source, "vtk")
             os.makedirs(out, exist_ok=True)
             for step, _, state in frames:
-                io.write_vtk(state, os.path.join(out, f"frame_{step:012d}.vtk"))
+                io.write_vtk(state, os.path.join(out, f"frame_{step:012d}.vtk"), contact=law)
         else:
             raise ValueError("a run folder exports as lammps-dump or vtk")
     else:
@@ -150,9 +153,9 @@ def _cmd_export(args) -> None:
             raise ValueError("a body file exports as lammps-data")
         if not args.output:
             raise ValueError("--output is required for lammps-data")
-        state = load_body(args.source).state
+        body = load_body(args.source)
         out = args.output
-        io.write_lammps_data(state, out)
+        io.write_lammps_data(body.state, out, contact=body.parameters.get("contact"))  # the law it was built for
     print(out)
 
 

@@ -344,6 +344,11 @@ def _grain_geometry(material: Material, radius, contact=None) -> tuple[float, fl
     return r, 2.0 * r - (contact or Contact()).module().rest_overlap(material, 0.5 * r)
 
 
+def _contact_dict(contact) -> dict:
+    """The contact law a body was built for, as its parameters record it (Contact.to_dict)."""
+    return (contact or Contact()).to_dict()
+
+
 def _grain_volume(radius: float) -> float:
     return 4.0 / 3.0 * math.pi * radius**3
 
@@ -454,7 +459,7 @@ def porous_cuboid(length, width, filling, seed, *, depth=None, material: Materia
     _check_reached("porous_cuboid", n, n_target, filling, max_failed, volume, r)
     parameters = dict(builder="porous_cuboid", length=lz, width=lx, depth=ly, radius=r, bond_length=bond,
                       n_target=n_target, max_failed_directions=max_failed, material=material.to_dict(),
-                      periodic_z=periodic_z)
+                      periodic_z=periodic_z, contact=_contact_dict(contact))
     state = State(positions, r, Box(lx, ly, lz, periodic=(True, True, periodic_z)), densities=material.density)
     return Body(state=state, seed=seed, parameters=parameters, filling_target=filling)
 
@@ -481,7 +486,7 @@ def fractal_aggregate(n, seed, *, material: Material = Material.silica(), radius
                          placed, math.nan)
     state, gap = _open_state(positions, r, material)
     parameters = dict(builder="fractal_aggregate", n=n, radius=r, bond_length=bond, gap=gap,
-                      max_failed_directions=max_failed, material=material.to_dict())
+                      max_failed_directions=max_failed, material=material.to_dict(), contact=_contact_dict(contact))
     return Body(state=state, seed=seed, parameters=parameters, filling_target=None)
 
 

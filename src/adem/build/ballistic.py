@@ -47,8 +47,8 @@ import numba
 import numpy as np
 
 from ..model.material import Material
-from .aggregate import (Body, _check_count, _check_seed, _grain_geometry, _hash_cells, _insert, _open_state,
-                        _scan)
+from .aggregate import (Body, _check_count, _check_seed, _contact_dict, _grain_geometry, _hash_cells, _insert,
+                        _open_state, _scan)
 
 __all__ = ["bpca_aggregate", "bcca_aggregate"]
 
@@ -245,9 +245,10 @@ def _bcca(positions, bond, rng, cell, ncells):
 
 # --- public builders ----------------------------------------------------------------
 
-def _ballistic_body(builder, n, seed, positions, r, bond, material) -> Body:
+def _ballistic_body(builder, n, seed, positions, r, bond, material, contact) -> Body:
     state, gap = _open_state(positions, r, material)
-    parameters = dict(builder=builder, n=n, radius=r, bond_length=bond, gap=gap, material=material.to_dict())
+    parameters = dict(builder=builder, n=n, radius=r, bond_length=bond, gap=gap, material=material.to_dict(),
+                      contact=_contact_dict(contact))
     return Body(state=state, seed=seed, parameters=parameters, filling_target=None)
 
 
@@ -269,7 +270,7 @@ def bpca_aggregate(n, seed, *, material: Material = Material.silica(), radius=No
     seed = _check_seed(seed)
     positions = np.empty((n, 3))
     _bpca(positions, bond, np.random.default_rng(seed), _CELL * bond, _hash_cells(n), _SEARCH_BUFFER)
-    return _ballistic_body("bpca_aggregate", n, seed, positions, r, bond, material)
+    return _ballistic_body("bpca_aggregate", n, seed, positions, r, bond, material, contact)
 
 
 def bcca_aggregate(n, seed, *, material: Material = Material.silica(), radius=None, contact=None) -> Body:
@@ -293,4 +294,4 @@ def bcca_aggregate(n, seed, *, material: Material = Material.silica(), radius=No
     positions = np.empty((n, 3))
     ncells = np.array([max(8, math.ceil(math.sqrt(2 << k))) for k in range(n.bit_length())], np.int64)
     _bcca(positions, bond, np.random.default_rng(seed), _CELL * bond, ncells)
-    return _ballistic_body("bcca_aggregate", n, seed, positions, r, bond, material)
+    return _ballistic_body("bcca_aggregate", n, seed, positions, r, bond, material, contact)

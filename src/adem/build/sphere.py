@@ -19,7 +19,7 @@ import numpy as np
 from ..model.material import Material
 from ..state import Box, State
 from .aggregate import (_FRACTAL_GAP, Body, _check_count, _check_filling, _check_positive, _check_reached,
-                        _check_seed, _grain_geometry, _grain_volume, _run_growth)
+                        _check_seed, _contact_dict, _grain_geometry, _grain_volume, _run_growth)
 
 __all__ = ["porous_sphere"]
 
@@ -71,6 +71,6 @@ def porous_sphere(sphere_radius, filling, seed, *, material: Material = Material
     _check_reached("porous_sphere", n, n_target, filling, max_failed, volume, r)
     parameters = dict(builder="porous_sphere", sphere_radius=rs, centre=centre.tolist(), radius=r,
                       bond_length=bond, gap=gap, n_target=n_target, max_failed_directions=max_failed,
-                      material=material.to_dict())
+                      material=material.to_dict(), contact=_contact_dict(contact))
     state = State(positions, r, Box(edge, edge, edge), densities=material.density)
     return Body(state=state, seed=seed, parameters=parameters, filling_target=filling)

@@ -152,9 +152,10 @@ def contact_forces(positions: np.ndarray, radii: np.ndarray, arrays: dict, param
     evaluation.  The seed law: the elastic and adhesive normal force from the overlap
     (adem.model.contact), the normal damping f_damp and the sliding force F_t from the pair
     memory (float32: relative rounding 6e-8 of those two parts).  The JKR + Wada law:
-    adem.model.jkr_wada.contact_force per pair (f_damp from the float32 memory; the sliding
-    spring from the float64 history).  Both backends, the same code."""
-    from ..model import contact, jkr_wada
+    adem.model.jkr_wada.contact_force per pair, compiled (jkr_wada.contact_force_rows; f_damp
+    from the float32 memory; the sliding spring from the float64 history).  Both backends,
+    the same code."""
+    from ..model import contact, jkr_wada, law
 
     if type(params) not in (contact.Params, jkr_wada.Params):
         raise NotImplementedError(f"contact forces (and the stress) are not computed for the law of {type(params)}")
@@ -168,9 +169,10 @@ def contact_forces(positions: np.ndarray, radii: np.ndarray, arrays: dict, param
     n = r / d[:, None]
     if type(params) is jkr_wada.Params:
         history = np.asarray(arrays["pair_history"], dtype=np.float64)
-        parts = np.array([jkr_wada.contact_force(delta[k], radii[i[k]], radii[j[k]], history[k],
-                                                 memory[k, MEMORY.damping], params) for k in range(len(i))])
-        parts = parts.reshape(len(i), 4)
+        rows = law.compiled(jkr_wada)["contact_force_rows"]  # jkr_wada.contact_force per pair, compiled
+        parts = rows(np.ascontiguousarray(delta), np.ascontiguousarray(radii[i]), np.ascontiguousarray(radii[j]),
+                     np.ascontiguousarray(history), np.ascontiguousarray(memory[:, MEMORY.damping]), params,
+                     np.empty((len(i), 4)))
         touching = history[:, jkr_wada.HISTORY.jkr_contact] != 0.0
         force = parts[:, :1] * n - parts[:, 1:]      # −f on j, f the spring force on i
         return i[touching], j[touching], r[touching], force[touching]

@@ -1,6 +1,8 @@
 """Text helpers shared by the writers."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from ..state import State
@@ -18,3 +20,13 @@ def rows(*columns: np.ndarray) -> str:
 def grain_types(state: State) -> np.ndarray:
     """Atom type per grain: 1 mobile, 2 immobile."""
     return np.where(state.immobile, IMMOBILE_TYPE, MOBILE_TYPE)
+
+
+def contact_label(contact: dict | None, brief: bool = False) -> str:
+    """One line naming the contact law of the written grains (adem.Contact.to_dict(), its
+    WadaParameters included unless ``brief``), or saying that none was recorded (None)."""
+    if contact is None:
+        return "contact law: not recorded"
+    extra = {} if brief else {k: v for k, v in contact.items() if k not in ("normal", "friction")}
+    return (f"contact law: normal = {contact['normal']}, friction = {contact['friction']}"
+            + (f", {json.dumps(extra, sort_keys=True)}" if extra else ""))

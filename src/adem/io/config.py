@@ -81,8 +81,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_failed_directions": Key(int, 50, check=_positive, doc="builder retry limit"),
     },
     "run": {
-        "dt": Key((int, float), 2.5e-11, check=_positive,
-                  doc="s (25 ps: converged with the limited friction, see README)"),
+        "dt": Key((int, float), None, check=_positive,
+                  doc="s; default: the [contact] law's DEFAULT_DT, chosen by convergence (dmt + viscous: 25 ps, "
+                      "docs/model.md 'Time step'; jkr + wada: 100 ps, docs/model.md 'The JKR + Wada law')"),
         "max_time": Key((int, float), 1e-3, check=_positive, doc="s, a cap on simulated time"),
         "stop_when_settled": Key(bool, True, doc="stop once the run's outcome is final (impact: the wave has passed "
                                                   "and the body is at rest; collision: the fragments are final)"),
@@ -169,9 +170,11 @@ def resolve_config(raw: dict, source: str = "config") -> dict:
                           f"(the sections of {kind!r}: {', '.join(s for s in sections if owner_kinds(s))})")
     out = {section: resolve_section(raw, section, keys, source) for section, keys in sections.items()}
     try:
-        contact_from_config(out)
+        law = contact_from_config(out)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: {exc}") from None
+    if "run" in out and out["run"]["dt"] is None:  # the law's own default
+        out["run"]["dt"] = law.module().DEFAULT_DT
     for section, check in SHARED.items():
         if section in out:
             check(out, source)

@@ -15,6 +15,7 @@ the convention of the benchmarks' LAMMPS inputs.  On reading, the grains whose t
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 from typing import Iterable, NamedTuple, Sequence
@@ -23,7 +24,7 @@ import numpy as np
 
 from .._version import __version__
 from ..state import Box, State
-from ._format import IMMOBILE_TYPE, MOBILE_TYPE, grain_types, rows
+from ._format import IMMOBILE_TYPE, MOBILE_TYPE, contact_label, grain_types, rows
 
 __all__ = ["read_lammps_data", "write_lammps_data", "write_lammps_dump",
            "MOBILE_TYPE", "IMMOBILE_TYPE"]
@@ -272,7 +273,7 @@ def _open_bounds(state: State, axis: int, zlo: float | None, zhi: float | None) 
 
 
 def write_lammps_data(state: State, path, style: str = "sphere",
-                      zlo: float | None = None, zhi: float | None = None) -> None:
+                      zlo: float | None = None, zhi: float | None = None, contact: dict | None = None) -> None:
     """Write ``state`` as a data file for LAMMPS (``style="sphere"``) or LIGGGHTS (``"granular"``).
 
     Types: 1 mobile, 2 immobile (``2 atom types``).  Box: ``0 lx xlo xhi``, ``0 ly ylo
@@ -281,13 +282,15 @@ def write_lammps_data(state: State, path, style: str = "sphere",
     Atoms rows ``id type diameter density x y z ix iy 0`` and a ``Velocities`` section
     ``id vx vy vz wx wy wz``, all floats at full precision, so that
     :func:`read_lammps_data` gives back the same arrays bit for bit (for positions inside
-    [0, lx) × [0, ly), as a State keeps them).
+    [0, lx) × [0, ly), as a State keeps them).  The title line names the contact law
+    ``contact`` (adem.Contact.to_dict(); None: "not recorded"), as a comment would.
     """
     if style not in _STYLES:
         raise ValueError(f"style must be one of {_STYLES}, got {style!r}")
     (xlo, xhi), (ylo, yhi), (zlo, zhi) = _box_bounds(state, zlo, zhi)
     p, v, w, img = state.positions, state.velocities, state.angular_velocities, state.images
-    text = (f"LAMMPS data file written by adem {__version__} (atom_style {style}, units si)\n\n"
+    text = (f"LAMMPS data file written by adem {__version__} (atom_style {style}, units si; "
+            f"{contact_label(contact)})\n\n"
             f"{state.n} atoms\n2 atom types\n\n"
             f"{xlo!r} {xhi!r} xlo xhi\n{ylo!r} {yhi!r} ylo yhi\n{zlo!r} {zhi!r} zlo zhi\n\n"
             f"Atoms # {style}\n\n"
@@ -312,7 +315,7 @@ def _dump_frame(state: State, step: int, time: float | None) -> str:
 
 
 def write_lammps_dump(frames: State | Sequence[State], path, steps: Sequence[int] | None = None,
-                      times: Sequence[float] | None = None) -> None:
+                      times: Sequence[float] | None = None, contact: dict | None = None) -> None:
     """Write one or several states as a LAMMPS text dump (``dump custom``), e.g. for OVITO.
 
     Per frame: ``ITEM: TIME`` [s] (only if ``times`` is given, as LAMMPS writes it with
@@ -320,7 +323,10 @@ def write_lammps_dump(frames: State | Sequence[State], path, steps: Sequence[int
     ``ITEM: NUMBER OF ATOMS``, ``ITEM: BOX BOUNDS pp pp ff`` (x, y the periodic box from 0,
     z enclosing the frame's grains with a margin, as in :func:`write_lammps_data`) and
     ``ITEM: ATOMS id type radius x y z vx vy vz wx wy wz`` (type 1 mobile, 2 immobile;
-    wrapped positions [m], velocities [m/s], angular velocities [rad/s]).
+    wrapped positions [m], velocities [m/s], angular velocities [rad/s]).  A dump has no
+    place for comments (readers such as OVITO refuse unknown ITEM lines), so the contact law
+    ``contact`` (adem.Contact.to_dict(); None: "not recorded") goes into the sidecar
+    ``<path>.json`` ({"contact": …, "contact_label": …, "written_by": …}).
     """
     frames = [frames] if isinstance(frames, State) else list(frames)
     steps = list(range(len(frames))) if steps is None else [int(s) for s in steps]
@@ -331,3 +337,6 @@ def write_lammps_dump(frames: State | Sequence[State], path, steps: Sequence[int
     with open(path, "w", encoding="utf-8") as f:
         for state, step, time in zip(frames, steps, times_list):
             f.write(_dump_frame(state, step, time))
+    with open(f"{path}.json", "w", encoding="utf-8") as f:
+        json.dump({"contact": contact, "contact_label": contact_label(contact),
+                   "written_by": f"adem {__version__}"}, f, indent=1)

@@ -4,23 +4,25 @@ from __future__ import annotations
 import numpy as np
 
 from ..state import State
-from ._format import grain_types, rows
+from ._format import contact_label, grain_types, rows
 
 __all__ = ["write_vtk"]
 
 
-def write_vtk(state: State, path) -> None:
+def write_vtk(state: State, path, contact: dict | None = None) -> None:
     """Write ``state`` as an ASCII legacy-VTK unstructured grid of one vertex per grain.
 
     Points: the wrapped grain centres [m].  Point data: ``radius`` [m], ``id``, ``type``
     (1 mobile, 2 immobile), ``velocity`` [m/s] and ``angular_velocity`` [rad/s].  In
     ParaView, a Glyph filter (sphere, scale array ``radius``, scale factor 2) draws the grains.
+    The title line names the contact law ``contact`` (adem.Contact.to_dict(); None: "not
+    recorded"): its normal and friction parts only, as the title holds at most 256 characters.
     """
     n = state.n
     p, v, w = state.positions, state.velocities, state.angular_velocities
     vertices = np.column_stack([np.ones(n, np.int64), np.arange(n)])
     text = ("# vtk DataFile Version 3.0\n"
-            f"adem grains ({n})\nASCII\nDATASET UNSTRUCTURED_GRID\n"
+            f"adem grains ({n}); {contact_label(contact, brief=True)}\nASCII\nDATASET UNSTRUCTURED_GRID\n"
             f"POINTS {n} double\n" + rows(p[:, 0], p[:, 1], p[:, 2])
             + f"CELLS {n} {2 * n}\n" + rows(vertices[:, 0], vertices[:, 1])
             + f"CELL_TYPES {n}\n" + "1\n" * n                       # VTK_VERTEX

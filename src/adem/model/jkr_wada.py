@@ -69,7 +69,7 @@ COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "trapezoid_p
             "jkr_in_contact", "jkr_normal_force", "critical_sliding_displacement", "rolling_stiffness",
             "rolling_torque", "sliding_stiffness", "to_tangent_plane", "turn_about_normal", "twisting_stiffness",
             "yield_spring", "yield_twist", "history_of", "set_history", "slip_work", "closing_power",
-            "pair_interaction")
+            "pair_interaction", "contact_force", "contact_force_rows")
 
 
 def parameters(material, lever: float, inv_bound: float, contact=None, r_max: float | None = None) -> Params:
@@ -181,6 +181,20 @@ def contact_force(delta, ri, rj, history, f_damp, p):
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
     return (jkr_normal_force(a, a0, f_c) + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
             -k_s * history[HISTORY.slide_z])
+
+
+def contact_force_rows(delta, ri, rj, history, f_damp, p, out):
+    """:func:`contact_force` of every pair k into out[k] (4), from arrays of the overlaps δ
+    [m], radii [m], HISTORY rows (pairs × N_HISTORY) and damping forces f_damp [N]: a loop
+    compiled for the CPU by adem.model.law.compiled, for adem.engine.base.contact_forces
+    (the kernels do not call it)."""
+    for k in range(delta.shape[0]):
+        f = contact_force(delta[k], ri[k], rj[k], history[k], f_damp[k], p)
+        out[k, 0] = f[0]
+        out[k, 1] = f[1]
+        out[k, 2] = f[2]
+        out[k, 3] = f[3]
+    return out
 
 
 def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p, memory):
