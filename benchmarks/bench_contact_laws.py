@@ -14,6 +14,11 @@ over the rounds of the wall-clock time per grain-step [ns] of each law, and the 
 the per-round ratio jkr/dmt (the target is ≤ 1.5).  The slab's bonds sit at the seed law's
 equilibrium overlap, so under JKR they relax: the contact count differs a little between
 the laws (reported).
+
+Each round then runs both laws once more at their own default Δt (the law module's
+DEFAULT_DT: 25 ps for dmt + viscous, 50 ps for jkr + wada, each chosen by convergence) and
+reports their simulated time per wall-clock second [ns/s] = steps × Δt / seconds (median
+over the rounds), the number that says how far a run of either law gets in an hour.
 """
 from __future__ import annotations
 
@@ -41,7 +46,7 @@ def time_law(state, material, contact, threads, steps, warmup, dt) -> dict:
     sim.run(steps)
     seconds = time.perf_counter() - t0
     return {"ns_per_grain_step": 1e9 * seconds / (steps * len(sim.state)), "contacts": sim.observables()["contacts"],
-            "rebuilds": sim.rebuilds}
+            "rebuilds": sim.rebuilds, "dt": dt, "simulated_ns_per_wall_s": 1e9 * steps * dt / seconds}
 
 
 def main(argv=None) -> dict:
@@ -62,11 +67,17 @@ def main(argv=None) -> dict:
     for _ in range(args.rounds):
         rounds.append({name: time_law(state, material, contact, args.threads, args.steps, args.warmup, args.dt)
                        for name, contact in LAWS.items()})
+        rounds[-1].update({f"{name}@default_dt": time_law(state, material, contact, args.threads, args.steps,
+                                                          args.warmup, contact.module().DEFAULT_DT)
+                           for name, contact in LAWS.items()})
         print(json.dumps(rounds[-1]), flush=True)
     out = {"grains": len(state), "threads": args.threads, "steps": args.steps, "dt": args.dt, "rounds": rounds,
            "load_average": os.getloadavg()[0]}
-    for name in LAWS:
+    for name, contact in LAWS.items():
         out[f"{name}_ns_per_grain_step"] = statistics.median(r[name]["ns_per_grain_step"] for r in rounds)
+        out[f"{name}_default_dt"] = contact.module().DEFAULT_DT
+        out[f"{name}_simulated_ns_per_wall_s"] = statistics.median(r[f"{name}@default_dt"]["simulated_ns_per_wall_s"]
+                                                                   for r in rounds)
     out["ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["ns_per_grain_step"] / r["dmt+viscous"]
                                                   ["ns_per_grain_step"] for r in rounds)
     print(json.dumps({k: v for k, v in out.items() if k != "rounds"}, indent=1))

@@ -163,4 +163,5 @@ def test_contact_forces_compiled_are_those_of_the_law_s_plain_function_per_pair(
         if history[k, jkr_wada.HISTORY.jkr_contact] != 0.0:
             want.append(f_n * rk / d - np.array([fx, fy, fz]))
     assert len(i) == len(want) > 100
-    np.testing.assert_allclose(force, np.array(want), rtol=1e-12, atol=1e-12 * SILICA.jkr_critical_force)
+    # (the normal force is a difference of terms of order F_c: rounding of order 1e-12 F_c)
+    np.testing.assert_allclose(force, np.array(want), rtol=1e-12, atol=1e-11 * SILICA.jkr_critical_force)

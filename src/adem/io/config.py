@@ -83,7 +83,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "run": {
         "dt": Key((int, float), None, check=_positive,
                   doc="s; default: the [contact] law's DEFAULT_DT, chosen by convergence (dmt + viscous: 25 ps, "
-                      "docs/model.md 'Time step'; jkr + wada: 100 ps, docs/model.md 'The JKR + Wada law')"),
+                      "docs/model.md 'Time step'; jkr + wada: 50 ps, docs/model.md 'The JKR + Wada law')"),
         "max_time": Key((int, float), 1e-3, check=_positive, doc="s, a cap on simulated time"),
         "stop_when_settled": Key(bool, True, doc="stop once the run's outcome is final (impact: the wave has passed "
                                                   "and the body is at rest; collision: the fragments are final)"),

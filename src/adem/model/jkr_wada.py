@@ -100,7 +100,7 @@ def reach(p: Params) -> float:
     return jkr_critical_overlap(jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus), r_red)
 
 
-DEFAULT_DT = 1e-10
+DEFAULT_DT = 5e-11
 """The law's default time step [s], chosen by convergence (benchmarks/bench_jkr_time_step.py;
 docs/model.md, "The JKR + Wada law", "Time step")."""
 
