@@ -22,9 +22,11 @@ with the smallest Δt (the reference):
   of the initial kinetic energy.
 
 The criterion (docs/model.md, "The JKR + Wada law", "Time step"): the largest Δt whose
-observables differ from the reference by less than 1 % (a fraction of E_kin,0 for the
-energies: 0.01) and whose budget error is below 1e-3.  Prints one JSON line per run and a
-table of the deviations.
+observables differ from the reference by less than 1 % (speeds and Z relative, energies as
+fractions of E_kin,0: 0.01) in both cases.  The budget error is reported beside them: it is
+first order in Δt (the hysteresis' energy jumps are booked at the step that sees them,
+jkr_wada's module docs), largest for the pair, where all of E_kin,0 passes through one
+contact.  Prints one JSON line per run and a table of the deviations.
 """
 from __future__ import annotations
 
