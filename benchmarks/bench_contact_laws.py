@@ -11,7 +11,9 @@ order, on ``--threads`` threads (ADEM_ADAPT_THREADS=0 is set: exactly those thre
 the same dt (so that both pay the same neighbour rebuilds per step); the kernels of both
 laws are compiled (or loaded from the cache) before the first round.  Reported: the median
 over the rounds of the wall-clock time per grain-step [ns] of each law, and the median of
-the per-round ratio jkr/dmt (the target is ≤ 1.5).  The slab's bonds sit at the seed law's
+the per-round ratio jkr/dmt (the target is ≤ 1.5); beside it the same ratio of the CPU time
+the process used (time.process_time, all its threads: less disturbed than the wall clock
+when other processes share the cores, but it counts the threads' spinning at barriers).  The slab's bonds sit at the seed law's
 equilibrium overlap, so under JKR they relax: the contact count differs a little between
 the laws (reported).
 
@@ -42,10 +44,11 @@ LAWS = {"dmt+viscous": adem.Contact(), "jkr+wada": adem.Contact("jkr", "wada")}
 def time_law(state, material, contact, threads, steps, warmup, dt) -> dict:
     sim = adem.Simulation(state.copy(), material=material, dt=dt, threads=threads, contact=contact)
     sim.run(warmup)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sim.run(steps)
-    seconds = time.perf_counter() - t0
-    return {"ns_per_grain_step": 1e9 * seconds / (steps * len(sim.state)), "contacts": sim.observables()["contacts"],
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"ns_per_grain_step": 1e9 * seconds / (steps * len(sim.state)),
+            "cpu_ns_per_grain_step": 1e9 * cpu / (steps * len(sim.state)), "contacts": sim.observables()["contacts"],
             "rebuilds": sim.rebuilds, "dt": dt, "simulated_ns_per_wall_s": 1e9 * steps * dt / seconds}
 
 
@@ -80,6 +83,8 @@ def main(argv=None) -> dict:
                                                                    for r in rounds)
     out["ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["ns_per_grain_step"] / r["dmt+viscous"]
                                                   ["ns_per_grain_step"] for r in rounds)
+    out["cpu_ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["cpu_ns_per_grain_step"] / r["dmt+viscous"]
+                                                      ["cpu_ns_per_grain_step"] for r in rounds)
     print(json.dumps({k: v for k, v in out.items() if k != "rounds"}, indent=1))
     return out
 

@@ -74,7 +74,8 @@ def test_a_step_beyond_the_stiffest_mode_is_refused_naming_dt_the_mode_and_the_l
 def test_without_a_dt_a_simulation_and_a_config_take_the_law_s_default():
     assert adem.Simulation(_pair(), threads=1).dt == contact.DEFAULT_DT == 2.5e-11
     assert adem.Simulation(_pair(), threads=1, contact=JKR).dt == jkr_wada.DEFAULT_DT
-    base = {"scenario": {"kind": "impact"}, "aggregate": {"length": 20, "width": 10, "filling": 0.2}}
+    base = {"scenario": {"kind": "impact"}, "aggregate": {"length": 20, "width": 10, "filling": 0.2},
+            "impact": {"velocity": 1.0}}
     assert resolve_config(base)["run"]["dt"] == contact.DEFAULT_DT
     assert resolve_config({**base, "contact": {"normal": "jkr", "friction": "wada"}})["run"]["dt"] == jkr_wada.DEFAULT_DT
     assert resolve_config({**base, "contact": {"normal": "jkr", "friction": "wada"}, "run": {"dt": 5e-11}})[
