@@ -11,9 +11,16 @@ order, on ``--threads`` threads (ADEM_ADAPT_THREADS=0 is set: exactly those thre
 the same dt (so that both pay the same neighbour rebuilds per step); the kernels of both
 laws are compiled (or loaded from the cache) before the first round.  Reported: the median
 over the rounds of the wall-clock time per grain-step [ns] of each law, and the median of
-the per-round ratio jkr/dmt (the target is ≤ 1.5).  The slab's bonds sit at the seed law's
+the per-round ratio jkr/dmt (the target is ≤ 1.5); beside it the same ratio of the CPU time
+the process used (time.process_time, all its threads: less disturbed than the wall clock
+when other processes share the cores, but it counts the threads' spinning at barriers).  The slab's bonds sit at the seed law's
 equilibrium overlap, so under JKR they relax: the contact count differs a little between
 the laws (reported).
+
+Each round then runs both laws once more at their own default Δt (the law module's
+DEFAULT_DT: 25 ps for dmt + viscous, 50 ps for jkr + wada, each chosen by convergence) and
+reports their simulated time per wall-clock second [ns/s] = steps × Δt / seconds (median
+over the rounds), the number that says how far a run of either law gets in an hour.
 """
 from __future__ import annotations
 
@@ -37,11 +44,12 @@ LAWS = {"dmt+viscous": adem.Contact(), "jkr+wada": adem.Contact("jkr", "wada")}
 def time_law(state, material, contact, threads, steps, warmup, dt) -> dict:
     sim = adem.Simulation(state.copy(), material=material, dt=dt, threads=threads, contact=contact)
     sim.run(warmup)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sim.run(steps)
-    seconds = time.perf_counter() - t0
-    return {"ns_per_grain_step": 1e9 * seconds / (steps * len(sim.state)), "contacts": sim.observables()["contacts"],
-            "rebuilds": sim.rebuilds}
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"ns_per_grain_step": 1e9 * seconds / (steps * len(sim.state)),
+            "cpu_ns_per_grain_step": 1e9 * cpu / (steps * len(sim.state)), "contacts": sim.observables()["contacts"],
+            "rebuilds": sim.rebuilds, "dt": dt, "simulated_ns_per_wall_s": 1e9 * steps * dt / seconds}
 
 
 def main(argv=None) -> dict:
@@ -62,13 +70,21 @@ def main(argv=None) -> dict:
     for _ in range(args.rounds):
         rounds.append({name: time_law(state, material, contact, args.threads, args.steps, args.warmup, args.dt)
                        for name, contact in LAWS.items()})
+        rounds[-1].update({f"{name}@default_dt": time_law(state, material, contact, args.threads, args.steps,
+                                                          args.warmup, contact.module().DEFAULT_DT)
+                           for name, contact in LAWS.items()})
         print(json.dumps(rounds[-1]), flush=True)
     out = {"grains": len(state), "threads": args.threads, "steps": args.steps, "dt": args.dt, "rounds": rounds,
            "load_average": os.getloadavg()[0]}
-    for name in LAWS:
+    for name, contact in LAWS.items():
         out[f"{name}_ns_per_grain_step"] = statistics.median(r[name]["ns_per_grain_step"] for r in rounds)
+        out[f"{name}_default_dt"] = contact.module().DEFAULT_DT
+        out[f"{name}_simulated_ns_per_wall_s"] = statistics.median(r[f"{name}@default_dt"]["simulated_ns_per_wall_s"]
+                                                                   for r in rounds)
     out["ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["ns_per_grain_step"] / r["dmt+viscous"]
                                                   ["ns_per_grain_step"] for r in rounds)
+    out["cpu_ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["cpu_ns_per_grain_step"] / r["dmt+viscous"]
+                                                      ["cpu_ns_per_grain_step"] for r in rounds)
     print(json.dumps({k: v for k, v in out.items() if k != "rounds"}, indent=1))
     return out
 

@@ -26,8 +26,9 @@ import math
 from collections import namedtuple
 
 from .contact import contact_torques, reduced_radius, relative_motion, trapezoid_powers
-from .jkr import (jkr_contact_radius, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
-                  jkr_energy, jkr_equilibrium_radius, jkr_in_contact, jkr_normal_force, viscoelastic_coefficient)
+from .jkr import (cube_root, jkr_contact_radius, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
+                  jkr_energy, jkr_equilibrium_radius, jkr_equilibrium_radius_scaled, jkr_equilibrium_stiffness,
+                  jkr_in_contact, jkr_normal_force, viscoelastic_coefficient)
 from .layout import MEMORY, OUT, Powers, slots
 from .wada import (CRITICAL_TWIST_ANGLE, critical_sliding_displacement, reduced_shear_modulus, rolling_stiffness,
                    rolling_torque, sliding_stiffness, to_tangent_plane, turn_about_normal, twisting_stiffness,
@@ -62,15 +63,17 @@ JkrWadaParams = namedtuple("JkrWadaParams", (
     "damping",           # c = 2 T_vis / ν² [s] of the normal damping c E* a dδ/dt (0: none)
     "lever",             # 0: torque lever arm R_i; 1: R_i − δ/2
     "r_max",             # the largest grain radius [m] (the reach of the law, for the neighbour list)
+    "a0_max",            # a0 of two grains of radius r_max [m] (a pair's a0 is scaled from it)
 ))
 Params = JkrWadaParams
 
-COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "trapezoid_powers", "jkr_contact_radius",
+COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "trapezoid_powers", "cube_root",
+            "jkr_equilibrium_radius_scaled", "jkr_contact_radius",
             "jkr_critical_force", "jkr_critical_overlap", "jkr_damping_force", "jkr_energy", "jkr_equilibrium_radius",
             "jkr_in_contact", "jkr_normal_force", "critical_sliding_displacement", "rolling_stiffness",
             "rolling_torque", "sliding_stiffness", "to_tangent_plane", "turn_about_normal", "twisting_stiffness",
             "yield_spring", "yield_twist", "history_of", "set_history", "slip_work", "closing_power",
-            "pair_interaction")
+            "pair_interaction", "contact_force", "contact_force_rows")
 
 
 def parameters(material, lever: float, inv_bound: float, contact=None, r_max: float | None = None) -> Params:
@@ -80,12 +83,13 @@ def parameters(material, lever: float, inv_bound: float, contact=None, r_max: fl
     from .material import WadaParameters
 
     w = WadaParameters() if contact is None or contact.wada is None else contact.wada
+    r_top = float(material.radius if r_max is None else r_max)
     return Params(float(material.reduced_modulus), float(material.surface_energy), float(material.poisson_ratio),
                   float(reduced_shear_modulus(material.youngs_modulus, material.poisson_ratio)),
                   float(material.rolling_length), float(CRITICAL_TWIST_ANGLE), float(w.rolling_stiffness_scale),
                   float(w.sliding_stiffness_scale), float(w.twisting_stiffness_scale), float(w.sliding_yield_scale),
                   float(viscoelastic_coefficient(w.viscoelastic_time, material.poisson_ratio)), float(lever),
-                  float(material.radius if r_max is None else r_max))
+                  r_top, float(jkr_equilibrium_radius(material.surface_energy, 0.5 * r_top, material.reduced_modulus)))
 
 
 def damping_constants(p: Params) -> tuple[float, float, float]:
@@ -98,6 +102,41 @@ def reach(p: Params) -> float:
     be in contact: δ_c of the largest pair (δ_c grows as R*^(1/3))."""
     r_red = 0.5 * p.r_max
     return jkr_critical_overlap(jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus), r_red)
+
+
+DEFAULT_DT = 5e-11
+"""The law's default time step [s], chosen by convergence (benchmarks/bench_jkr_time_step.py;
+docs/model.md, "The JKR + Wada law", "Time step")."""
+
+
+def rest_overlap(material, r_red: float) -> float:
+    """δ_0 = a0²/(3R*) [m]: the overlap at which a JKR contact of two grains of reduced
+    radius R* [m] of ``material`` carries no force (a = a0); the builders bond at it."""
+    a0 = jkr_equilibrium_radius(material.surface_energy, r_red, material.reduced_modulus)
+    return a0 * a0 / (3.0 * r_red)
+
+
+def stiffest_mode(p: Params, r_red: float, mass: float) -> tuple[str, float]:
+    """(name, ω [rad/s]) of the fastest of the small oscillations of a contact at rest (at
+    δ_0, springs unloaded) between two equal grains of reduced radius R* = R/2 [m] and mass
+    ``mass`` [kg] each (moment of inertia I = (2/5) m R²):
+
+        normal     ω² = k_n/μ,  k_n = dF/dδ = (6/5) E* a0 (jkr.jkr_equilibrium_stiffness), μ = m/2
+        sliding    ω² = k_s (2/m + 2R²/I) = 7 k_s/m   (the contact point moves with v and R ω)
+        rolling    ω² = 2 k_r R*²/I                  (dξ = R* dφ × n, torque R* n × f on each)
+        twisting   ω² = 2 k_t/I
+    """
+    radius = 2.0 * r_red
+    inertia = 0.4 * mass * radius * radius
+    a0 = jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus)
+    f_c = jkr_critical_force(p.surface_energy, r_red)
+    modes = (("JKR normal oscillation at δ_0", jkr_equilibrium_stiffness(p.modulus, a0) / (0.5 * mass)),
+             ("sliding spring", sliding_stiffness(p.shear_red, a0, p.sliding_scale) * (2.0 / mass + 2.0 * radius
+                                                                                      * radius / inertia)),
+             ("rolling spring", 2.0 * rolling_stiffness(f_c, r_red, p.rolling_scale) * r_red * r_red / inertia),
+             ("twisting spring", 2.0 * twisting_stiffness(p.shear_red, a0, p.twisting_scale) / inertia))
+    name, omega2 = max(modes, key=lambda mode: mode[1])
+    return name, math.sqrt(omega2)
 
 
 def history_of(p, rows, b, m):
@@ -140,12 +179,26 @@ def contact_force(delta, ri, rj, history, f_damp, p):
     if history[HISTORY.jkr_contact] == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     r_red = reduced_radius(ri, rj)
-    a0 = jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus)
+    a0 = jkr_equilibrium_radius_scaled(p.a0_max, 0.5 * p.r_max, r_red)
     f_c = jkr_critical_force(p.surface_energy, r_red)
     a = jkr_contact_radius(delta, a0, r_red)
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
     return (jkr_normal_force(a, a0, f_c) + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
             -k_s * history[HISTORY.slide_z])
+
+
+def contact_force_rows(delta, ri, rj, history, f_damp, p, out):
+    """:func:`contact_force` of every pair k into out[k] (4), from arrays of the overlaps δ
+    [m], radii [m], HISTORY rows (pairs × N_HISTORY) and damping forces f_damp [N]: a loop
+    compiled for the CPU by adem.model.law.compiled, for adem.engine.base.contact_forces
+    (the kernels do not call it)."""
+    for k in range(delta.shape[0]):
+        f = contact_force(delta[k], ri[k], rj[k], history[k], f_damp[k], p)
+        out[k, 0] = f[0]
+        out[k, 1] = f[1]
+        out[k, 2] = f[2]
+        out[k, 3] = f[3]
+    return out
 
 
 def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p, memory):
@@ -167,7 +220,7 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
         dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p.lever)
     r_red = reduced_radius(ri, rj)
-    a0 = jkr_equilibrium_radius(p.surface_energy, r_red, p.modulus)
+    a0 = jkr_equilibrium_radius_scaled(p.a0_max, 0.5 * p.r_max, r_red)
     f_c = jkr_critical_force(p.surface_energy, r_red)
     delta_c = jkr_critical_overlap(a0, r_red)
     was = history[HISTORY.jkr_contact]
