@@ -19,6 +19,8 @@ from adem.experiments import collision, compression, impact, rundir, runs
 from adem.experiments.summary import number, quantity, summary_lines
 from helpers import TINY_RUN_TOML
 
+pytestmark = pytest.mark.usefixtures("no_figures")   # (conftest.py)
+
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):

@@ -8,8 +8,12 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from adem.experiments import rundir, runs
 from helpers import assert_same_finished_runs
+
+pytestmark = pytest.mark.usefixtures("no_figures")   # (conftest.py)
 
 STEPS = 30_000
 CHECKPOINT_EVERY = 5000

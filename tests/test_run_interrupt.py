@@ -13,6 +13,8 @@ import pytest
 from adem.experiments import rundir, runs
 from helpers import TINY_RUN_TOML, assert_same_finished_runs, timeseries_rows
 
+pytestmark = pytest.mark.usefixtures("no_figures")   # (conftest.py)
+
 OBSERVE_EVERY = 1000    # TINY_RUN_TOML's run.observe_every: the check step
 STEPS = 100_000
 
