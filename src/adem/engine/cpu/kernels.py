@@ -337,7 +337,9 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p,
     ends those in a first parallel loop.
     Returns (grains with a non-finite force, grains moved more than √limit2 [m] since the
     list was built); the second needs a rebuild, and the forces evaluated on the old
-    list must be dropped (discard_forces).  Without ``finish``: (0, 0).
+    list must be dropped (discard_forces).  Without ``finish``: (0, 0).  The callers hand
+    ``finish`` in as np.bool_, a bool type and not a literal True or False: so one
+    compilation serves both (a literal compiled the pass twice per law).
     """
     nch = bounds.shape[0] - 1
     # flat views (element 3i + k) of the N×3 arrays: no other view of them enters the loops,
@@ -643,8 +645,8 @@ def evaluate_forces(x, v, w, f, t, f_ext, has_ext, radius, immobile, pi, pj, sx,
     t[:] = 0.0
     zero = np.zeros(v.shape[0])
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory, history, cur[0], norm, load,
-                load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, 0.0, f_ext, has_ext, zero,
-                zero, x, 0.0, f, owner_end, counts)
+                load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, np.bool_(False), 0.0,
+                f_ext, has_ext, zero, zero, x, 0.0, f, owner_end, counts)
     cur[0] = 1 - cur[0]
     _collect(chunk_acc, acc, 0.0)
     return finish_kick(0.0, v, w, f, t, zero, zero, norm, load, load_next, owner_end, halo_f, halo_t, counts)
@@ -678,8 +680,8 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, has_ext, in
                       counts) > 0 or far or force_rebuild:
             return 0, NEEDS_REBUILD
     pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory, history, cur[0], norm, load,
-                load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, False, dt, f_ext, has_ext, inv_m,
-                inv_i, x_ref, limit2, impulse, reached, counts)
+                load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit, np.bool_(False), dt,
+                f_ext, has_ext, inv_m, inv_i, x_ref, limit2, impulse, reached, counts)
     for s in range(nsteps):
         cur[0] = 1 - cur[0]
         _collect(chunk_acc, acc, dt)
@@ -693,7 +695,7 @@ def advance(nsteps, resume, force_rebuild, dt, x, v, w, f, t, f_ext, has_ext, in
         far = _deform(frame)
         bad, moved = pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p, memory, history,
                                  cur[0], norm, load, load_next, f, t, owner_end, halo_f, halo_t, scratch, chunk_acc, overlap_limit,
-                                 True, dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, impulse, reached, counts)
+                                 np.bool_(True), dt, f_ext, has_ext, inv_m, inv_i, x_ref, limit2, impulse, reached, counts)
         if bad > 0:
             return s, UNSTABLE_NONFINITE
         if force_rebuild or moved > 0 or far:  # the list may miss a pair: evaluate step s + 1 again after the rebuild
