@@ -39,16 +39,7 @@ def test_every_kernel_compiles_for_sm90_without_spills_or_fma(compiled):
     for r in rows:
         assert (tmp_path / f"{r['kernel'].replace('/', '.')}.ptx").stat().st_size > 0
         assert r["spill_stores"] == 0 and r["spill_loads"] == 0, r
-        if "/" not in r["kernel"]:   # the JKR law's: test_the_jkr_kernels_have_no_fma
-            assert r["fma_f64"] == 0 and r["fma_f32"] == 0, r
-    for name, most in (("forces", 128), ("pairs", 128), ("pairs/jkr_wada", 170)):
+        assert r["fma_f64"] == 0 and r["fma_f32"] == 0, r
+    for name, most in (("forces", 128), ("pairs", 128), ("pairs/jkr_wada", 170), ("steps/jkr_wada", 255)):
         pair = next(r for r in rows if r["kernel"] == name)
         assert pair["registers"] <= most, pair
-
-
-@pytest.mark.xfail(strict=True, reason="libdevice's pow (x ** (1/3) in adem.model.jkr) and sin/cos "
-                   "(adem.model.wada.turn_about_normal) are written with fma: 63 fma.rn.f64 in the JKR kernels' PTX")
-def test_the_jkr_kernels_have_no_fma(compiled):
-    run, rows, _ = compiled
-    for r in rows:
-        assert r["fma_f64"] == 0 and r["fma_f32"] == 0, r

@@ -27,6 +27,9 @@ KERNEL = {"lto": False, "launch_bounds": (THREADS, MIN_BLOCKS)}  # cuda.jit opti
 # registers: capped at 128 it spills, so it is sized for 3 blocks an SM (at most 170)
 STEPS_MIN_BLOCKS = 3
 STEPS_KERNEL = {**KERNEL, "launch_bounds": (THREADS, STEPS_MIN_BLOCKS)}
+# the persistent kernel of a law with per-pair history (kernels.WIDE_LAWS: the JKR + Wada
+# law's spills 156 B at 170 registers): 2 blocks an SM (at most 255 registers)
+WIDE_STEPS_KERNEL = {**KERNEL, "launch_bounds": (THREADS, 2)}
 
 _MARK = "_ZN4adem"  # the mangled names of functions of the adem package begin so
 

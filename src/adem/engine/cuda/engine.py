@@ -416,9 +416,8 @@ class CudaEngine(Engine):
         or zeros."""
         if not self.law.N_HISTORY:  # the placeholder, never read
             self._history = self._buffer("history", (1, 1, 1), np.float64)
-        elif kept is None:
-            self._history = self._buffer("history", self._history_shape(), np.float64)
-            self._go(k.zero_memory, k.launch_shape(self.n), self.n, self._history)
+        elif kept is None:  # a list made afresh (set-up, checkpoints): no rebuild of a run
+            self._history = self._to_device(np.zeros(self._history_shape()))
         else:
             self._history = cuda.device_array(self._history_shape(), np.float64)
             self._go(k.carry_history, k.launch_shape(self.n), self.n, *kept, self._nbr, self._ints, self._history)

@@ -68,7 +68,7 @@ from ...model.layout import ACC, MEMORY, N_ACC, Memory, slots
 from ..base import NEEDS_REBUILD, UNSTABLE_NONFINITE, UNSTABLE_OVERLAP
 from ..frame import FACTORS, LENGTHS, RATES, REBUILD_SCALE, SCALES
 from ..geometry import DENSE_CELLS_PER_GRAIN, grid_into, nearest_image, wrap_coordinate
-from .compiling import KERNEL, STEPS_KERNEL, THREADS, no_contraction, signature
+from .compiling import KERNEL, STEPS_KERNEL, THREADS, WIDE_STEPS_KERNEL, no_contraction, signature
 
 # Numba's CUDA simulator runs every thread of a block as a Python thread: small blocks there
 SIMULATOR = bool(config.ENABLE_CUDASIM)
@@ -76,6 +76,7 @@ if not SIMULATOR:
     no_contraction()  # before anything compiles (compiling.py)
 _OPTIONS = {} if SIMULATOR else KERNEL        # (the simulator's jit takes none of them)
 _STEPS_OPTIONS = {} if SIMULATOR else STEPS_KERNEL
+_WIDE_STEPS_OPTIONS = {} if SIMULATOR else WIDE_STEPS_KERNEL
 _REDUCE_OPTIONS = {} if SIMULATOR else {"lto": False}
 REDUCE_THREADS = 16 if SIMULATOR else 256    # threads per block of reduce (a power of two)
 KINETIC = N_ACC         # the rows of ``part`` after layout.ACC's: the kinetic energies (translation, rotation)
@@ -841,8 +842,11 @@ SIGNATURES = {
 # ---------------------------------------------------------------------- the kernels of a law
 LAW_KERNELS = {"pairs": _OPTIONS, "steps": _STEPS_OPTIONS, "close_pairs": _OPTIONS}  # the templates above
 # the laws whose pair kernel needs more than 128 registers (benchmarks/cuda_compile.py: the
-# JKR + Wada law's spills 148 B there): sized like steps, for 3 blocks an SM (at most 170)
+# JKR + Wada law's spills 148 B there) get these instead: pairs sized like the seed law's
+# steps (3 blocks an SM, at most 170 registers), steps for 2 blocks an SM (at most 255: at
+# 170 the JKR + Wada law's spills 156 B)
 WIDE_LAWS = ("adem.model.jkr_wada",)
+WIDE_LAW_KERNELS = {"pairs": _STEPS_OPTIONS, "steps": _WIDE_STEPS_OPTIONS, "close_pairs": _OPTIONS}
 HISTORY_KERNELS = ("user_places", "carry_history")  # launched only for a law with per-pair history
 _BY_LAW: dict = {}
 
@@ -869,8 +873,8 @@ def for_law(module):
         _BY_LAW[module.__name__] = types.SimpleNamespace(
             module=module, pair=scope["_pair"], closing=scope["_closing"], history_of=scope["_history_of"],
             set_history=scope["_set_history"], params=scope["_params"],
-            **{name: cuda.jit(**(_STEPS_OPTIONS if name == "pairs" and module.__name__ in WIDE_LAWS else options))(
-                rebuilt(globals()[name])) for name, options in LAW_KERNELS.items()})
+            **{name: cuda.jit(**options)(rebuilt(globals()[name]))
+               for name, options in (WIDE_LAW_KERNELS if module.__name__ in WIDE_LAWS else LAW_KERNELS).items()})
     return _BY_LAW[module.__name__]
 
 
