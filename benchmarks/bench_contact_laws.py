@@ -13,9 +13,10 @@ laws are compiled (or loaded from the cache) before the first round.  Reported: 
 over the rounds of the wall-clock time per grain-step [ns] of each law, and the median of
 the per-round ratio jkr/dmt (the target is ≤ 1.5); beside it the same ratio of the CPU time
 the process used (time.process_time, all its threads: less disturbed than the wall clock
-when other processes share the cores, but it counts the threads' spinning at barriers).  The slab's bonds sit at the seed law's
-equilibrium overlap, so under JKR they relax: the contact count differs a little between
-the laws (reported).
+when other processes share the cores, but it counts the threads' spinning at barriers).  Each
+law runs its own slab, grown from the same seed with the bonds at that law's rest overlap
+(δ_eq for dmt + viscous, δ_0 = a0²/(3R*) for jkr + wada), so that both hold the same
+bonds (the contact counts are reported).
 
 Each round then runs both laws once more at their own default Δt (the law module's
 DEFAULT_DT: 25 ps for dmt + viscous, 50 ps for jkr + wada, each chosen by convergence) and
@@ -62,16 +63,18 @@ def main(argv=None) -> dict:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--dt", type=float, default=bench_throughput.DT)
     args = ap.parse_args(argv)
-    state, info = bench_throughput.build_slab(width=args.width, length=args.length)
+    states = {name: bench_throughput.build_slab(width=args.width, length=args.length, contact=contact)[0]
+              for name, contact in LAWS.items()}
+    state = states["dmt+viscous"]
     material = adem.Material.silica()
-    for contact in LAWS.values():  # compile (or load) both laws' kernels first
-        time_law(state, material, contact, args.threads, 2, 0, args.dt)
+    for name, contact in LAWS.items():  # compile (or load) both laws' kernels first
+        time_law(states[name], material, contact, args.threads, 2, 0, args.dt)
     rounds = []
     for _ in range(args.rounds):
-        rounds.append({name: time_law(state, material, contact, args.threads, args.steps, args.warmup, args.dt)
-                       for name, contact in LAWS.items()})
-        rounds[-1].update({f"{name}@default_dt": time_law(state, material, contact, args.threads, args.steps,
-                                                          args.warmup, contact.module().DEFAULT_DT)
+        rounds.append({name: time_law(states[name], material, contact, args.threads, args.steps, args.warmup,
+                                      args.dt) for name, contact in LAWS.items()})
+        rounds[-1].update({f"{name}@default_dt": time_law(states[name], material, contact, args.threads,
+                                                          args.steps, args.warmup, contact.module().DEFAULT_DT)
                            for name, contact in LAWS.items()})
         print(json.dumps(rounds[-1]), flush=True)
     out = {"grains": len(state), "threads": args.threads, "steps": args.steps, "dt": args.dt, "rounds": rounds,

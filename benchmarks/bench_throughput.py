@@ -96,10 +96,11 @@ def _place_above_wall(pos, radii, wall_pos, wall_radii, lx, ly, gap):
     return pos, g
 
 
-def build_slab(width=WIDTH, length=LENGTH, filling=FILLING, seed=1, material=None, builder="auto"):
+def build_slab(width=WIDTH, length=LENGTH, filling=FILLING, seed=1, material=None, builder="auto", contact=None):
     """The reference configuration (body + wall) as one adem.State, and a dict saying how
     it was built.  ``builder``: "auto" (adem.build if importable, else the fallback),
-    "adem" or "fallback"."""
+    "adem" or "fallback"; ``contact``: the adem.Contact whose rest overlap the bonds sit at
+    (adem.build; default the seed law's)."""
     material = material or adem.Material.silica()
     R = material.radius
     info: dict = {"width_R": width, "length_R": length, "filling_target": filling, "seed": seed}
@@ -109,7 +110,8 @@ def build_slab(width=WIDTH, length=LENGTH, filling=FILLING, seed=1, material=Non
             from adem import build as adem_build
 
             t0 = time.perf_counter()
-            body = adem_build.porous_cuboid(length=length, width=width, filling=filling, seed=seed).state
+            body = adem_build.porous_cuboid(length=length, width=width, filling=filling, seed=seed,
+                                            contact=contact).state
             wall = adem_build.grain_wall(body.box, lattice="square")
             info["builder"] = "adem.build.porous_cuboid + adem.build.grain_wall(lattice='square')"
             info["build_seconds"] = time.perf_counter() - t0
