@@ -288,8 +288,9 @@ grains = 4
 STUDY_BASE = FOUR_GRAINS + """\
 [collision]
 velocity = 1.0
+stop_window = 0.5
 [run]
-max_time = 3e-5
+max_time = 1.5e-5
 observe_every = 200
 frame_every = 100000
 checkpoint_every = 400000

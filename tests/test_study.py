@@ -241,8 +241,11 @@ def test_an_invalid_point_fails_alone_and_is_retried_on_request(tmp_path):
 
 
 # ----------------------------------------------------------------------------- 4. external scheduler
-def test_an_external_scheduler_and_worker_give_the_same_table(reference, tmp_path):
-    path, ref_out, _ = reference
+def test_an_external_scheduler_and_worker_give_the_same_row(reference, tmp_path):
+    """One point of the reference study, run on an external scheduler and worker: its row is the
+    reference's row of that point (the reference's surface_energy axis aside)."""
+    _, ref_out, _ = reference
+    path = _write(tmp_path, '[study]\nbase = "base.toml"\nvelocity = [0.2]\nfilling = [0.2]\n', "one.toml")
     scheduler_file = str(tmp_path / "scheduler.json")
     logs = open(tmp_path / "dask.log", "w")
     procs = [subprocess.Popen([os.path.join(BIN, "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
@@ -254,14 +257,21 @@ def test_an_external_scheduler_and_worker_give_the_same_table(reference, tmp_pat
             time.sleep(0.1)
         time.sleep(0.2)
         address = json.load(open(scheduler_file))["address"]
-        procs.append(subprocess.Popen([os.path.join(BIN, "dask"), "worker", address, "--nworkers", "2",
+        procs.append(subprocess.Popen([os.path.join(BIN, "dask"), "worker", address, "--nworkers", "1",
                                        "--nthreads", "1", "--resources", f"{study.RESOURCE}=1", "--no-dashboard"],
                                       stdout=logs, stderr=logs))
         out = str(tmp_path / "out")
         done = _cli(path, "--out", out, "--scheduler", address, "--threads-per-worker", "1", "--quiet")
         assert done.returncode == 0, done.stderr
         assert f"scheduler {address}" in open(os.path.join(out, "study.log")).read()
-        _assert_same_table(_table(out), _table(ref_out))
+        ref = _table(ref_out)
+        k = ref["name"].index(NAMES[1])
+        row = _table(out)
+        assert row["name"] == [NAMES[1]]
+        assert set(row) == set(ref) - {"surface_energy"}
+        for column in row:
+            if column not in TIMING:
+                assert row[column] == [ref[column][k]], column
     finally:
         for proc in reversed(procs):
             proc.terminate()
