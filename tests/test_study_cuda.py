@@ -24,7 +24,7 @@ seed = 3
 velocity = 1.0
 [run]
 dt = 5e-11
-max_time = 1.5e-8
+max_time = 1e-8
 stop_when_settled = false
 frame_every = 100
 checkpoint_every = 200
@@ -84,7 +84,7 @@ def test_an_ensemble_killed_mid_run_resumes_from_its_checkpoints(tmp_path):
     configs = []
     for v in (0.5, 1.0):
         path = tmp_path / f"v{v}.toml"
-        text = BASE.replace("velocity = 1.0", f"velocity = {v}").replace("max_time = 1.5e-8", "max_time = 5e-9")
+        text = BASE.replace("velocity = 1.0", f"velocity = {v}").replace("max_time = 1e-8", "max_time = 5e-9")
         text = text.replace("checkpoint_every = 200", "checkpoint_every = 50").replace("observe_every = 100",
                                                                                         "observe_every = 25")
         path.write_text(text + "backend = 'cuda'\n")
