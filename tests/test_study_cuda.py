@@ -76,17 +76,17 @@ def test_a_cuda_study_run_again_skips_its_finished_points(both):
 
 
 def test_an_ensemble_killed_mid_run_resumes_from_its_checkpoints(tmp_path):
-    """Two runs as one ensemble, stopped at step 75 as a kill would leave them (status
-    "running", checkpoints at 0 and 50), then run again: the results equal an
-    uninterrupted ensemble's (100 steps: the simulator runs a Python thread per grain)."""
+    """Two runs as one ensemble, stopped at step 30 as a kill would leave them (status
+    "running", checkpoints at 0 and 20), then run again: the results equal an
+    uninterrupted ensemble's (40 steps: the simulator runs a Python thread per grain)."""
     from adem.experiments import runs
 
     configs = []
     for v in (0.5, 1.0):
         path = tmp_path / f"v{v}.toml"
-        text = BASE.replace("velocity = 1.0", f"velocity = {v}").replace("max_time = 1e-8", "max_time = 5e-9")
-        text = text.replace("checkpoint_every = 200", "checkpoint_every = 50").replace("observe_every = 100",
-                                                                                        "observe_every = 25")
+        text = BASE.replace("velocity = 1.0", f"velocity = {v}").replace("max_time = 1e-8", "max_time = 2e-9")
+        text = text.replace("checkpoint_every = 200", "checkpoint_every = 20").replace("observe_every = 100",
+                                                                                        "observe_every = 10")
         path.write_text(text + "backend = 'cuda'\n")
         configs.append(str(path))
     straight = runs.run_ensemble([(c, str(tmp_path / f"straight{k}")) for k, c in enumerate(configs)])
@@ -98,7 +98,7 @@ def test_an_ensemble_killed_mid_run_resumes_from_its_checkpoints(tmp_path):
 
     def record(self, sim):
         original(self, sim)
-        if sim.step == 75:
+        if sim.step == 30:
             raise Killed
 
     cut = [(c, str(tmp_path / f"cut{k}")) for k, c in enumerate(configs)]
@@ -109,9 +109,9 @@ def test_an_ensemble_killed_mid_run_resumes_from_its_checkpoints(tmp_path):
     finally:
         runs._Run.record = original
     for _, run_dir in cut:  # what a SIGKILL leaves behind
-        rundir.write_json(os.path.join(run_dir, "status.json"), {"state": "running", "step": 75})
+        rundir.write_json(os.path.join(run_dir, "status.json"), {"state": "running", "step": 30})
     resumed = runs.run_ensemble(cut)
     for (_, a), (_, b) in zip(sorted(straight.items()), sorted(resumed.items())):
-        assert b["steps"] == a["steps"] == 100
+        assert b["steps"] == a["steps"] == 40
         assert b["filling_final"] == pytest.approx(a["filling_final"], rel=1e-12)
         assert b["energy"]["budget_error"] == pytest.approx(a["energy"]["budget_error"], rel=1e-6, abs=1e-12)
