@@ -336,20 +336,23 @@ class CudaEngine(Engine):
         stays on the device but one int64 (the most partners a grain has: more than the
         slots, and the slots grow and the list is made again); stats counts the rebuild's
         copies under "rebuild ..." (a test asserts them)."""
-        n = self.n
-        shape = k.launch_shape(n)
         self._in_rebuild = True
         self.stats["rebuilds"] += 1
+        try:
+            self._make_list(close, kept)
+        finally:
+            self._in_rebuild = False
+
+    def _make_list(self, close: bool, kept) -> None:
+        """The steps of _rebuild (its docs), counted as the rebuild's."""
+        n = self.n
+        shape = k.launch_shape(n)
         if close:
             self._go(self._kernels.close_pairs, shape, n, self.dt, self._g, self._ints, self._d_frame,
                      self._d_consts, self._nbr, self._shifts, self._memory, self._part)
         kept = self._old_history() if close else kept
-        try:
-            for b, body in enumerate(self.bodies):
-                check_box(self.box(b), body.r_max, self.skin)  # a shrinking box may have become too small
-        except ValueError:
-            self._in_rebuild = False
-            raise
+        for b, body in enumerate(self.bodies):
+            check_box(self.box(b), body.r_max, self.skin)  # a shrinking box may have become too small
         self._frame[:, SCALES:SCALES + 3] = 1.0  # (kernels.grid sets the device's)
         self._go(k.wrap, shape, n, self._g, self._images, self._ints, self._d_frame, self._d_periodic)
         nb = len(self.bodies)
@@ -383,7 +386,6 @@ class CudaEngine(Engine):
         self._pair_out = self._buffer("pair_out", (k.PAIR_ROWS, self.slots, n), np.float64)
         self._g[k.X_REF:k.X_REF + 3].copy_to_device(self._g[k.X:k.X + 3])
         self.rebuilds += 1
-        self._in_rebuild = False
         self._changed()
 
     def rebuild(self) -> None:
@@ -664,10 +666,7 @@ class CudaEngine(Engine):
     def snapshot(self) -> dict:
         snap = {"rebuilds": self.rebuilds, "slots": self.slots, "filled": self._filled, "frame": self._frame.copy()}
         for name in self._DEVICE_STATE:
-            a = getattr(self, name)
-            copy = cuda.device_array_like(a)
-            copy.copy_to_device(a)
-            snap[name] = copy
+            snap[name] = self._copy(getattr(self, name))
         return snap
 
     def restore(self, snap: dict) -> None:
