@@ -9,7 +9,12 @@ The body is bench_throughput's reference slab (a porous slab above a grain wall,
 JKR + Wada law (jkr + wada) for ``--steps`` steps each after ``--warmup`` steps, in that
 order, on ``--threads`` threads (ADEM_ADAPT_THREADS=0 is set: exactly those threads), at
 the same dt (so that both pay the same neighbour rebuilds per step); the kernels of both
-laws are compiled (or loaded from the cache) before the first round.  Reported: the median
+laws are compiled (or loaded from the cache) before the first round.  Both laws run with the
+same work chunks (``--chunks seed``, the default: the count the CPU engine picks for the seed
+law's slab, CpuEngine.set_chunks): the engine picks the count from a threshold on the pair
+list's halos, which the two slabs straddle (16 chunks for the seed's, 8 for JKR's), and
+that engine choice, not the law, would then be part of the ratio.  ``--chunks own`` lets
+each law's engine pick its own.  Reported: the median
 over the rounds of the wall-clock time per grain-step [ns] of each law, and the median of
 the per-round ratio jkr/dmt (the target is ≤ 1.5); beside it the same ratio of the CPU time
 the process used (time.process_time, all its threads: less disturbed than the wall clock
@@ -42,15 +47,20 @@ import bench_throughput  # noqa: E402
 LAWS = {"dmt+viscous": adem.Contact(), "jkr+wada": adem.Contact("jkr", "wada")}
 
 
-def time_law(state, material, contact, threads, steps, warmup, dt) -> dict:
+def time_law(state, material, contact, threads, steps, warmup, dt, chunks=None) -> dict:
+    """One timed run of ``steps`` steps after ``warmup`` ones; ``chunks``: the work chunks'
+    count (None: the engine's own)."""
     sim = adem.Simulation(state.copy(), material=material, dt=dt, threads=threads, contact=contact)
     sim.run(warmup)
+    if chunks is not None:
+        sim.engine.set_chunks(chunks)
     t0, c0 = time.perf_counter(), time.process_time()
     sim.run(steps)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"ns_per_grain_step": 1e9 * seconds / (steps * len(sim.state)),
             "cpu_ns_per_grain_step": 1e9 * cpu / (steps * len(sim.state)), "contacts": sim.observables()["contacts"],
-            "rebuilds": sim.rebuilds, "dt": dt, "simulated_ns_per_wall_s": 1e9 * steps * dt / seconds}
+            "rebuilds": sim.rebuilds, "dt": dt, "simulated_ns_per_wall_s": 1e9 * steps * dt / seconds,
+            "chunks": sim.engine.n_chunks}
 
 
 def main(argv=None) -> dict:
@@ -62,23 +72,26 @@ def main(argv=None) -> dict:
     ap.add_argument("--warmup", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--dt", type=float, default=bench_throughput.DT)
+    ap.add_argument("--chunks", choices=("seed", "own"), default="seed",
+                    help="seed: both laws with the seed law's work chunks; own: each law's engine picks")
     args = ap.parse_args(argv)
     states = {name: bench_throughput.build_slab(width=args.width, length=args.length, contact=contact)[0]
               for name, contact in LAWS.items()}
     state = states["dmt+viscous"]
     material = adem.Material.silica()
-    for name, contact in LAWS.items():  # compile (or load) both laws' kernels first
-        time_law(states[name], material, contact, args.threads, 2, 0, args.dt)
+    own = {name: time_law(states[name], material, contact, args.threads, 2, 0, args.dt)["chunks"]
+           for name, contact in LAWS.items()}  # compile (or load) both laws' kernels first
+    chunks = own["dmt+viscous"] if args.chunks == "seed" else None
     rounds = []
     for _ in range(args.rounds):
         rounds.append({name: time_law(states[name], material, contact, args.threads, args.steps, args.warmup,
-                                      args.dt) for name, contact in LAWS.items()})
+                                      args.dt, chunks) for name, contact in LAWS.items()})
         rounds[-1].update({f"{name}@default_dt": time_law(states[name], material, contact, args.threads,
-                                                          args.steps, args.warmup, contact.module().DEFAULT_DT)
+                                                          args.steps, args.warmup, contact.module().DEFAULT_DT, chunks)
                            for name, contact in LAWS.items()})
         print(json.dumps(rounds[-1]), flush=True)
     out = {"grains": len(state), "threads": args.threads, "steps": args.steps, "dt": args.dt, "rounds": rounds,
-           "load_average": os.getloadavg()[0]}
+           "load_average": os.getloadavg()[0], "chunks": args.chunks, "own_chunks": own}
     for name, contact in LAWS.items():
         out[f"{name}_ns_per_grain_step"] = statistics.median(r[name]["ns_per_grain_step"] for r in rounds)
         out[f"{name}_default_dt"] = contact.module().DEFAULT_DT

@@ -11,6 +11,8 @@ import pytest
 import adem
 from helpers import N_HAT, SILICA, T_HAT, colliding_pair
 
+from adem.model import wada
+
 sys.path.insert(0, str(Path(__file__).resolve().parent / "data"))
 import make_seed_law_trajectory as seed  # noqa: E402
 
@@ -103,6 +105,83 @@ def test_sliding_spring_beyond_its_critical_displacement_yields_and_dissipates()
     assert obs["dissipated_sliding"] > 0.0
     kinetic0 = 0.5 * SILICA.mass * 0.5 ** 2 * 2
     assert abs(obs["total_energy"] - e0) < 1e-3 * kinetic0
+
+
+def spun_pair(spin, axis):
+    """Two bonded silica grains (at rest at the JKR zero-force overlap) spinning at
+    ±``spin`` [rad/s] about ``axis``: a State."""
+    state = sheared_pair(0.0)
+    w = np.array([1.0, -1.0])[:, None] * spin * np.asarray(axis)
+    return adem.State(state.positions, SILICA.radius, state.box, angular_velocities=w, densities=SILICA.density)
+
+
+def _relative_spin(sim, axis):
+    """(ω_0 − ω_1)·axis [rad/s] of a two-grain Simulation."""
+    w = sim.state.angular_velocities
+    return float(np.dot(w[0] - w[1], axis))
+
+
+ROLL_AXIS = np.cross(N_HAT, T_HAT)
+INERTIA = 0.4 * SILICA.mass * SILICA.radius ** 2
+K_ROLL = 4 * SILICA.jkr_critical_force / SILICA.reduced_radius      # k_r = 4 F_c / R*
+K_TWIST = 16 / 3 * wada.reduced_shear_modulus(SILICA.youngs_modulus, SILICA.poisson_ratio) \
+    * SILICA.jkr_equilibrium_radius ** 3                             # k_t = (16/3) G* a0³
+
+
+def test_rolling_a_grain_a_quarter_turn_through_the_engine_dissipates_the_rolling_energy():
+    # pure rolling (the contact points move together: no sliding) until the grains have
+    # turned by π/2 against each other: the pointers move apart by L = π R*/2 against the
+    # yielded spring's force k_r ξ_crit, after its first ξ_crit loaded it (½ k_r ξ_crit²
+    # stays stored): dissipated k_r ξ_crit (L − ξ_crit), E_roll = 6π² γ R* ξ_crit of
+    # Dominik & Tielens (1997) less its first ξ_crit/L = 0.5 %.  The yielded torque slows
+    # the spins at a constant rate (E_roll is 0.5 % of their energy here), so their mean
+    # gives the turn.
+    spin = 2e7
+    steps = int(round(0.5 * np.pi / (2 * spin * DT_JKR)))
+    sim = jkr_simulation(spun_pair(spin, ROLL_AXIS))
+    rel0, e0 = _relative_spin(sim, ROLL_AXIS), sim.observables()["total_energy"]
+    sim.run(steps)
+    obs = sim.observables()
+    r_red, xi = SILICA.reduced_radius, SILICA.rolling_length
+    path = r_red * 0.5 * (rel0 + _relative_spin(sim, ROLL_AXIS)) * steps * DT_JKR
+    assert path == pytest.approx(0.5 * np.pi * r_red, rel=1e-2)
+    assert obs["contacts"] == 1 and obs["dissipated_sliding"] < 1e-9 * obs["dissipated_rolling"]
+    assert obs["dissipated_rolling"] == pytest.approx(K_ROLL * xi * (path - xi), rel=1e-4)
+    e_roll = 6 * np.pi ** 2 * SILICA.surface_energy * r_red * xi
+    assert obs["dissipated_rolling"] == pytest.approx(e_roll, rel=xi / path + 1e-3)
+    assert abs(obs["total_energy"] - e0) < 1e-3 * obs["dissipated_rolling"]
+
+
+def test_twisting_spring_beyond_its_critical_angle_yields_and_dissipates_through_the_engine():
+    # ±5e6 rad/s about the normal for 200 steps: a relative twist of 5 φ_crit; the yielded
+    # torque k_t φ_crit over the twist past the first φ_crit is dissipated
+    sim = jkr_simulation(spun_pair(5e6, N_HAT))
+    rel0, e0 = _relative_spin(sim, N_HAT), sim.observables()["total_energy"]
+    sim.run(200)
+    obs = sim.observables()
+    turn = 0.5 * (rel0 + _relative_spin(sim, N_HAT)) * 200 * DT_JKR
+    phi_c = wada.CRITICAL_TWIST_ANGLE
+    assert turn == pytest.approx(5 * phi_c, rel=0.05)
+    assert obs["dissipated_twisting"] == pytest.approx(K_TWIST * phi_c * (turn - phi_c), rel=2e-3)
+    assert obs["dissipated_rolling"] + obs["dissipated_sliding"] < 1e-9 * obs["dissipated_twisting"]
+    assert abs(obs["total_energy"] - e0) < 1e-3 * obs["dissipated_twisting"]
+
+
+@pytest.mark.parametrize("spring", ["rolling", "twisting"])
+def test_rolling_and_twisting_springs_below_their_critical_displacement_swing_back_elastically(spring):
+    # spins slow enough that the spring stops them before it yields (ξ ≤ 0.3 ξ_crit,
+    # φ ≤ 0.3 φ_crit): after half the spring's period, sqrt(I / (2 k_r R*²)) π resp.
+    # sqrt(I / (2 k_t)) π, the grains spin the other way as fast, and nothing is dissipated
+    axis, spin, stiffness = ((ROLL_AXIS, 2e4, K_ROLL * SILICA.reduced_radius ** 2) if spring == "rolling"
+                             else (N_HAT, 5e4, K_TWIST))
+    steps = int(round(np.pi * np.sqrt(INERTIA / (2 * stiffness)) / DT_JKR))
+    sim = jkr_simulation(spun_pair(spin, axis))
+    rel0, obs0 = _relative_spin(sim, axis), sim.observables()
+    sim.run(steps)
+    obs = sim.observables()
+    assert obs["contacts"] == 1 and obs["dissipated"] == 0.0
+    assert _relative_spin(sim, axis) == pytest.approx(-rel0, rel=1e-5)
+    assert abs(obs["total_energy"] - obs0["total_energy"]) < 1e-3 * obs0["kinetic"]
 
 
 def test_energy_budget_of_a_porous_impact_closes():

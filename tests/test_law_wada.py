@@ -78,12 +78,11 @@ def test_sliding_spring_beyond_its_critical_displacement_yields_and_dissipates()
     np.testing.assert_allclose(forces[-1], -K_S * XI_S * direction, rtol=1e-12)
     assert np.linalg.norm(x) == pytest.approx(XI_S, rel=1e-14)
     assert np.abs(np.linalg.norm(forces, axis=1)).max() <= K_S * XI_S * (1 + 1e-14)
-    # dissipated = yield force × slip (length − ξ_s), to the step's first order
+    # dissipated = yield force × slip (length − ξ_s), and nothing is lost: stored +
+    # dissipated is the work ½ k ξ_s² + k ξ_s (length − ξ_s) of the capped force on the path
     slip_work = K_S * XI_S * (length - XI_S)
-    assert dissipated == pytest.approx(slip_work, rel=h / XI_S)
-    # and nothing is lost: stored + dissipated is the spring's work ½ k Σ (|ζ'|² − |ζ|²)
-    assert stored[-1] + dissipated == pytest.approx(slip_work + 0.5 * K_S * XI_S**2 + 0.5 * K_S * h * (length - XI_S),
-                                                    rel=1e-9)
+    assert dissipated == pytest.approx(slip_work, rel=1e-9)
+    assert stored[-1] + dissipated == pytest.approx(slip_work + 0.5 * K_S * XI_S**2, rel=1e-9)
 
 
 def test_sliding_spring_unloads_elastically_from_its_moved_anchor():
@@ -96,7 +95,7 @@ def test_sliding_spring_unloads_elastically_from_its_moved_anchor():
     assert np.linalg.norm(x) < 1e-12 * XI_S and stored[-1] < 1e-20 * K_S * XI_S**2  # back at the anchor
     x, forces, stored, dissipated = walk(back[100:], K_S, XI_S, start=tuple(x))
     assert dissipated == 0.0 and x[0] == pytest.approx(-0.5 * XI_S, rel=1e-10)
-    assert before == pytest.approx(K_S * XI_S * 4 * XI_S, rel=h / XI_S)
+    assert before == pytest.approx(K_S * XI_S * 4 * XI_S, rel=1e-9)
 
 
 def test_twisting_spring_is_elastic_below_and_yields_beyond_its_critical_angle():
@@ -113,7 +112,7 @@ def test_twisting_spring_is_elastic_below_and_yields_beyond_its_critical_angle()
         phi, tau, e, w = wada.yield_twist(phi, -h, k_t, phi_c)
         work += w
     assert phi == -phi_c and tau == pytest.approx(k_t * phi_c, rel=1e-15)
-    assert work == pytest.approx(k_t * phi_c * 2 * phi_c, rel=h / phi_c)
+    assert work == pytest.approx(k_t * phi_c * 2 * phi_c, rel=1e-9)
 
 
 def test_rolling_torque_is_minus_the_derivative_of_the_rolling_energy():
@@ -161,10 +160,10 @@ def test_rolling_a_grain_a_quarter_turn_dissipates_the_rolling_energy():
     h = path / n_steps
     assert diss_slide == 0.0
     assert abs(xi[0] * nx + xi[1] * ny) < 1e-12 * XI_CRIT  # ξ stayed tangential
-    # continuous limit: the first ξ_crit loads the spring (½ k ξ_c² stored at the end,
-    # ½ k ξ_c² less dissipated); each yielding step adds ½ k h² (the bookkeeping is exact)
+    # the first ξ_crit loads the spring (½ k ξ_c² stored at the end); the yielded force
+    # k ξ_c then works over the rest of the path: k ξ_c (path − ξ_c) = E_roll − k ξ_c²
     assert stored == pytest.approx(0.5 * k_r * XI_CRIT**2, rel=1e-9)
-    expected = e_roll - k_r * XI_CRIT**2 + 0.5 * k_r * h * (path - XI_CRIT)
+    expected = e_roll - k_r * XI_CRIT**2
     assert diss_roll == pytest.approx(expected, rel=2 * h / path + 1e-9)
     assert diss_roll == pytest.approx(e_roll, rel=XI_CRIT / R_RED + h / XI_CRIT)
 
@@ -208,8 +207,8 @@ def test_law_functions_keep_to_the_kernel_rules(module):
 
 def test_law_functions_compile_with_numba_to_the_same_numbers():
     cases = [
-        (jkr.jkr_contact_radius, (-0.7 * 1.4e-10, A0, R_RED)), (jkr.jkr_contact_radius, (3e-9, A0, R_RED)),
-        (jkr.jkr_normal_force, (0.9 * A0, A0, F_C)), (jkr.jkr_energy, (1.1 * A0, A0, F_C, 1.4e-10)),
+        (jkr.jkr_contact_root, (-0.7 * 1.4e-10, A0, R_RED)), (jkr.jkr_contact_root, (3e-9, A0, R_RED)),
+        (jkr.jkr_normal_force_of_root, (0.95, F_C)), (jkr.jkr_energy_of_root, (1.05, F_C, 1.4e-10)),
         (jkr.jkr_in_contact, (-1e-10, 1.4e-10, 1.0)), (jkr.jkr_in_contact, (-1e-10, 1.4e-10, 0.0)),
         (jkr.jkr_in_contact, (-1e-10, 1.4e-10, True)), (jkr.jkr_in_contact, (-2e-10, 1.4e-10, True)),
         (jkr.jkr_damping_force, (A0, 0.1, MODULUS, 1e-9)),

@@ -88,8 +88,10 @@ def jkr_equilibrium_radius_scaled(a0_ref, r_red_ref, r_red):
     return a0_ref * cube_root(t * t)
 
 
-def jkr_contact_radius(delta, a0, r_red):
-    """Contact radius a(δ) [m] of the stable JKR branch, for δ ≥ −δ_c, in closed form.
+def jkr_contact_root(delta, a0, r_red):
+    """y = sqrt(a/a0) of the contact radius a(δ) of the stable JKR branch, for δ ≥ −δ_c,
+    in closed form (the law's force and energy are polynomials in y:
+    :func:`jkr_normal_force_of_root`, :func:`jkr_energy_of_root`).
 
     With y = sqrt(a/a0) and s = 2 R* δ / a0², δ(a) (:func:`jkr_overlap`) reads
     y⁴ − (2/3) y − s/2 = 0, a quartic without y² and y³ terms.  Ferrari's method: with m
@@ -106,30 +108,48 @@ def jkr_contact_radius(delta, a0, r_red):
     u2 = u * u
     m = (1.0 / 18.0) / (u2 + s * (1.0 / 6.0) + s * s / (36.0 * u2))
     w = math.sqrt(2.0 * m)
-    y = 0.5 * (w + math.sqrt(max(4.0 / (3.0 * w) - w * w, 0.0)))
+    return 0.5 * (w + math.sqrt(max(4.0 / (3.0 * w) - w * w, 0.0)))
+
+
+def jkr_contact_radius(delta, a0, r_red):
+    """Contact radius a(δ) = a0 y² [m] of the stable JKR branch, for δ ≥ −δ_c
+    (y: :func:`jkr_contact_root`)."""
+    y = jkr_contact_root(delta, a0, r_red)
     return a0 * y * y
 
 
-def jkr_normal_force(a, a0, f_c):
-    """F = 4 F_c [(a/a0)³ − (a/a0)^(3/2)] [N], repulsive-positive (Wada et al. 2007).
+def jkr_normal_force_of_root(y, f_c):
+    """F = 4 F_c [(a/a0)³ − (a/a0)^(3/2)] [N], repulsive-positive (Wada et al. 2007), from
+    y = sqrt(a/a0) (:func:`jkr_contact_root`: no division, no square root).
 
     That is 4E*a³/(3R*) − sqrt(8π w E* a³), w = 2γ: Hertz minus the adhesion of JKR (1971).
     """
-    x = a / a0
-    return 4.0 * f_c * (x * x * x - x * math.sqrt(x))
+    x = y * y
+    return 4.0 * f_c * x * (x * x - y)
 
 
-def jkr_energy(a, a0, f_c, delta_c):
-    """U = 4·6^(1/3) F_c δ_c [(4/5) x⁵ − (4/3) x^(7/2) + (1/3) x²] [J], x = a/a0.
+def jkr_normal_force(a, a0, f_c):
+    """:func:`jkr_normal_force_of_root` at the contact radius a [m]."""
+    return jkr_normal_force_of_root(math.sqrt(a / a0), f_c)
+
+
+def jkr_energy_of_root(y, f_c, delta_c):
+    """U = 4·6^(1/3) F_c δ_c [(4/5) x⁵ − (4/3) x^(7/2) + (1/3) x²] [J], x = a/a0 = y²
+    (y from :func:`jkr_contact_root`).
 
     Elastic plus surface energy of a JKR contact of radius a, zero for separated grains
     (a → 0); F = +dU/dδ along the JKR curve (δ the overlap, so the repulsive force is the
     derivative with respect to the compression).  U(δ = 0) = −(4·2^(5/3)/15) F_c δ_c on
     the loading branch, U(−δ_c) = +(4/45) F_c δ_c just before the break.
     """
-    x = a / a0
+    x = y * y
     x2 = x * x
-    return 4.0 * _CBRT6 * f_c * delta_c * x2 * (0.8 * x2 * x - 4.0 / 3.0 * x * math.sqrt(x) + 1.0 / 3.0)
+    return 4.0 * _CBRT6 * f_c * delta_c * x2 * (0.8 * x2 * x - 4.0 / 3.0 * x * y + 1.0 / 3.0)
+
+
+def jkr_energy(a, a0, f_c, delta_c):
+    """:func:`jkr_energy_of_root` at the contact radius a [m]."""
+    return jkr_energy_of_root(math.sqrt(a / a0), f_c, delta_c)
 
 
 def jkr_separation_work(f_c, delta_c):

@@ -8,7 +8,7 @@ sliding ζ (3) [m], rolling ξ (3) [m] and twisting φ [rad] spring displacement
 lab frame.  At each evaluation the stored ζ and ξ are turned into the present tangent
 plane and about the normal with the pair's mean spin, then advanced by the relative
 motion times dt and cut back to their critical lengths (the yield): the work of the cut
-spring's force over the slip is dissipated in that channel (slip_work).
+spring's force over the slip is dissipated in that channel (wada.yield_spring).
 
 Energies: ``elastic`` holds the JKR energy of the normal contact (elastic and surface
 energy together, jkr.jkr_energy) plus the energy stored in the three springs;
@@ -25,10 +25,10 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
-from .contact import contact_torques, reduced_radius, relative_motion, trapezoid_powers
-from .jkr import (cube_root, jkr_contact_radius, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
-                  jkr_energy, jkr_equilibrium_radius, jkr_equilibrium_radius_scaled, jkr_equilibrium_stiffness,
-                  jkr_in_contact, jkr_normal_force, viscoelastic_coefficient)
+from .contact import contact_torques, reduced_radius, relative_motion
+from .jkr import (cube_root, jkr_contact_root, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
+                  jkr_energy_of_root, jkr_equilibrium_radius, jkr_equilibrium_radius_scaled, jkr_equilibrium_stiffness,
+                  jkr_in_contact, jkr_normal_force_of_root, viscoelastic_coefficient)
 from .layout import MEMORY, OUT, Powers, slots
 from .wada import (CRITICAL_TWIST_ANGLE, critical_sliding_displacement, reduced_shear_modulus, rolling_stiffness,
                    rolling_torque, sliding_stiffness, to_tangent_plane, turn_about_normal, twisting_stiffness,
@@ -67,12 +67,12 @@ JkrWadaParams = namedtuple("JkrWadaParams", (
 ))
 Params = JkrWadaParams
 
-COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "trapezoid_powers", "cube_root",
-            "jkr_equilibrium_radius_scaled", "jkr_contact_radius",
-            "jkr_critical_force", "jkr_critical_overlap", "jkr_damping_force", "jkr_energy", "jkr_equilibrium_radius",
-            "jkr_in_contact", "jkr_normal_force", "critical_sliding_displacement", "rolling_stiffness",
+COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "cube_root",
+            "jkr_equilibrium_radius_scaled", "jkr_contact_root", "jkr_critical_force", "jkr_critical_overlap",
+            "jkr_damping_force", "jkr_energy_of_root", "jkr_equilibrium_radius", "jkr_in_contact",
+            "jkr_normal_force_of_root", "critical_sliding_displacement", "rolling_stiffness",
             "rolling_torque", "sliding_stiffness", "to_tangent_plane", "turn_about_normal", "twisting_stiffness",
-            "yield_spring", "yield_twist", "history_of", "set_history", "slip_work", "closing_power",
+            "yield_spring", "yield_twist", "history_of", "set_history", "closing_power",
             "pair_interaction", "contact_force", "contact_force_rows")
 
 
@@ -158,17 +158,6 @@ def set_history(p, rows, b, m, r):
     rows[b, HISTORY.twist, m] = r.twist
 
 
-def slip_work(stored, cut):
-    """The work k ξ_c (|ζ'| − ξ_c) [J] of a yielding spring's force over its slip in one step,
-    from the stored energy ½ k ξ_c² and the energy ½ k (|ζ'|² − ξ_c²) the cut removed
-    (wada.yield_spring, yield_twist): what the force the integrator applies (that of the cut
-    spring) really dissipates.  The cut energy exceeds it by ½ k (|ζ'| − ξ_c)², a share
-    v Δt / (2 ξ_c) of the work in steady sliding at v, which the energy budget would show.
-    Written without cancellation: 2 cut √stored / (√(stored + cut) + √stored); 0 without a cut."""
-    root = math.sqrt(stored)
-    return 2.0 * cut * root / (math.sqrt(stored + cut) + root) if cut > 0.0 else 0.0
-
-
 def contact_force(delta, ri, rj, history, f_damp, p):
     """The force [N] along and across the normal of a pair at its last evaluation, from its
     overlap δ [m], radii [m], its HISTORY row after that evaluation and its normal damping
@@ -181,9 +170,8 @@ def contact_force(delta, ri, rj, history, f_damp, p):
     r_red = reduced_radius(ri, rj)
     a0 = jkr_equilibrium_radius_scaled(p.a0_max, 0.5 * p.r_max, r_red)
     f_c = jkr_critical_force(p.surface_energy, r_red)
-    a = jkr_contact_radius(delta, a0, r_red)
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
-    return (jkr_normal_force(a, a0, f_c) + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
+    return (jkr_normal_force_of_root(jkr_contact_root(delta, a0, r_red), f_c) + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
             -k_s * history[HISTORY.slide_z])
 
 
@@ -225,8 +213,9 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     delta_c = jkr_critical_overlap(a0, r_red)
     was = history[HISTORY.jkr_contact]
     on = jkr_in_contact(delta, delta_c, was)
-    a = jkr_contact_radius(delta, a0, r_red)
-    u = jkr_energy(a, a0, f_c, delta_c)
+    y = jkr_contact_root(delta, a0, r_red)
+    a = a0 * y * y
+    u = jkr_energy_of_root(y, f_c, delta_c)
     inv_dt = 1.0 / dt if dt > 0.0 else 0.0
     fx = fy = fz = 0.0
     tix = tiy = tiz = tjx = tjy = tjz = 0.0
@@ -238,7 +227,7 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     k_r = rolling_stiffness(f_c, r_red, p.rolling_scale)
     k_t = twisting_stiffness(p.shear_red, a0, p.twisting_scale)
     if on:
-        fn = jkr_normal_force(a, a0, f_c)
+        fn = jkr_normal_force_of_root(y, f_c)
         f_damp = jkr_damping_force(a, v_n, p.modulus, p.damping)
         fn += f_damp
         spin = 0.5 * ((wix + wjx) * nx + (wiy + wjy) * ny + (wiz + wjz) * nz) * dt
@@ -267,9 +256,8 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     # the hysteresis' energy jumps (formed: 0 → U(δ); broken: U(−δ_c) → 0), dissipated
     formed = 1.0 if on and was == 0.0 else 0.0
     broken = 1.0 if was != 0.0 and not on else 0.0
-    p_n, p_s, p_r, p_w = trapezoid_powers(f_damp, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, v_n, vtx, vty, vtz, wrx, wry,
-                                          wrz, ww, memory)
-    p_n += (broken - formed) * u * inv_dt
+    # the normal damping's work, trapezoidal as in the seed's law (contact.trapezoid_powers)
+    p_n = 0.5 * (f_damp + memory[MEMORY.damping]) * v_n + (broken - formed) * u * inv_dt
     # a broken contact's springs let go of their stored energy, dissipated in their channels
     hs = broken * 0.5 * k_s
     hr = broken * 0.5 * k_r
@@ -280,9 +268,8 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     overlap = (delta if delta != 0.0 else 5e-324) if on else 0.0
     return Result(force_x=fx, force_y=fy, force_z=fz, torque_i_x=tix, torque_i_y=tiy, torque_i_z=tiz,
                   torque_j_x=tjx, torque_j_y=tjy, torque_j_z=tjz, elastic=e_el, adhesive=0.0,
-                  power_normal=p_n, power_sliding=(slip_work(e_s, d_s) + lost_s) * inv_dt,
-                  power_rolling=(slip_work(e_r, d_r) + lost_r) * inv_dt,
-                  power_twisting=(slip_work(e_w, d_w) + lost_w) * inv_dt,
+                  power_normal=p_n, power_sliding=(d_s + lost_s) * inv_dt,
+                  power_rolling=(d_r + lost_r) * inv_dt, power_twisting=(d_w + lost_w) * inv_dt,
                   overlap=overlap,
                   damping=f_damp, sliding_x=0.0, sliding_y=0.0, sliding_z=0.0, rolling_x=0.0, rolling_y=0.0,
                   rolling_z=0.0, twisting=0.0, in_contact=flag,

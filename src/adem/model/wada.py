@@ -17,7 +17,8 @@ relative_motion` as u Δt):
 
 with n the unit normal from i to j.  The potential of each spring is ½ k |ζ|² (and the
 like); past the critical length the displacement is cut back to it (the anchor slides
-with the contact) and the energy the cut removes is dissipated in that channel.
+with the contact) and the work of the yielded spring's force over the slip is dissipated
+in that channel.
 The spring "force" f = −k ζ acts on grain i: the sliding force on i is f (−f on j), the
 rolling torque on i is R* n × f (−that on j, :func:`rolling_torque`), the twisting torque
 on i is τ n (−τ n on j).
@@ -75,32 +76,42 @@ def yield_spring(x, y, z, dx, dy, dz, stiffness, critical):
 
     The trial displacement ζ' = ζ + dζ is cut back to its critical length if longer:
     ζ_new = ζ' min(1, ξ_c/|ζ'|).  Returns (ζ_new (3) [m], f = −k ζ_new (3) [N], the stored
-    energy ½ k |ζ_new|² [J], the energy dissipated by the cut ½ k (|ζ'|² − |ζ_new|²) [J]).
-    Below ξ_c the spring is elastic and dissipates nothing; in steady yielding each step
-    dissipates k ξ_c (|ζ'| − ξ_c) to first order in the step, the force times the slip.
+    energy ½ k |ζ_new|² [J], the work k ξ_c (|ζ'| − ξ_c) [J] of the yielded spring's force
+    over the slip |ζ'| − ξ_c, dissipated; 0 below ξ_c, where the spring is elastic).
+
+    That work, not the energy ½ k (|ζ'|² − ξ_c²) the cut removes, is what the force the
+    integrator applies (that of the cut spring) dissipates: the cut energy exceeds it by
+    ½ k (|ζ'| − ξ_c)², a share v Δt / (2 ξ_c) in steady sliding at v, which the energy
+    budget would show.  |ζ'| − ξ_c loses digits as the slip → 0, an error of rounding
+    times k ξ_c², that of the stored energy.  One square root and one division (the SIMD
+    loops pay for each).
     """
     tx = x + dx
     ty = y + dy
     tz = z + dz
     t2 = tx * tx + ty * ty + tz * tz
-    s = critical / math.sqrt(t2) if t2 > critical * critical else 1.0
+    length = math.sqrt(t2)
+    yielding = length > critical
+    s = critical / length if yielding else 1.0
     nx = s * tx
     ny = s * ty
     nz = s * tz
-    kept = s * s
     return (nx, ny, nz, -stiffness * nx, -stiffness * ny, -stiffness * nz,
-            0.5 * stiffness * t2 * kept, 0.5 * stiffness * t2 * (1.0 - kept))
+            0.5 * stiffness * t2 * (s * s),
+            stiffness * critical * (length - critical) if yielding else 0.0)
 
 
 def yield_twist(phi, dphi, stiffness, critical):
     """One update of the twisting spring with plastic yield.
 
-    Returns (φ_new [rad], τ = −k_t φ_new [N m] on i along n, stored ½ k_t φ_new² [J],
-    dissipated ½ k_t (φ'² − φ_new²) [J]) with φ' = φ + dφ and φ_new = φ' cut to ±φ_crit.
+    Returns (φ_new [rad], τ = −k_t φ_new [N m] on i along n, stored ½ k_t φ_new² [J], the
+    work k_t φ_c (|φ'| − φ_c) [J] of the yielded torque over the slip, dissipated) with
+    φ' = φ + dφ and φ_new = φ' cut to ±φ_crit (as :func:`yield_spring`).
     """
     trial = phi + dphi
     new = min(max(trial, -critical), critical)
-    return new, -stiffness * new, 0.5 * stiffness * new * new, 0.5 * stiffness * (trial * trial - new * new)
+    slip = abs(trial) - critical
+    return new, -stiffness * new, 0.5 * stiffness * new * new, stiffness * critical * slip if slip > 0.0 else 0.0
 
 
 def rolling_torque(nx, ny, nz, fx, fy, fz, r_red):
