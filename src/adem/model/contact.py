@@ -35,7 +35,7 @@ MODULES = (__file__, __file__.replace("contact.py", "layout.py"))  # what the ke
 COMPILED = ("reduced_radius", "pull_off_force", "normal_force", "elastic_energy", "regularised_friction",
             "damping_scale", "sliding_limit", "rolling_limit", "twisting_limit", "twisting_torque", "relative_motion",
             "contact_torques", "trapezoid_powers", "closing_power", "dmt_normal", "viscous_friction",
-            "history_of", "set_history", "pair_interaction")
+            "history_of", "set_history", "set_memory", "pair_interaction")
 # this law keeps no per-pair history (adem.model.law)
 HISTORY = slots("NoHistory", ())
 NoHistory = type(HISTORY)
@@ -107,6 +107,20 @@ def history_of(p, rows, b, m):
 def set_history(p, rows, b, m, r):
     """No history to write."""
     return None
+
+
+def set_memory(p, rows, b, m, r):
+    """Write the MEMORY fields of a Result (all of them: this law uses every one) at block
+    b, place m of one set of the CPU engine's memory rows (adem.engine.cpu.kernels.memory_rows)."""
+    rows[b, MEMORY.damping, m] = r.damping
+    rows[b, MEMORY.sliding_x, m] = r.sliding_x
+    rows[b, MEMORY.sliding_y, m] = r.sliding_y
+    rows[b, MEMORY.sliding_z, m] = r.sliding_z
+    rows[b, MEMORY.rolling_x, m] = r.rolling_x
+    rows[b, MEMORY.rolling_y, m] = r.rolling_y
+    rows[b, MEMORY.rolling_z, m] = r.rolling_z
+    rows[b, MEMORY.twisting, m] = r.twisting
+    rows[b, MEMORY.in_contact, m] = r.in_contact
 
 
 def reduced_radius(ri, rj):

@@ -72,7 +72,7 @@ COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "cube_root",
             "jkr_damping_force", "jkr_energy_of_root", "jkr_equilibrium_radius", "jkr_in_contact",
             "jkr_normal_force_of_root", "critical_sliding_displacement", "rolling_stiffness",
             "rolling_torque", "sliding_stiffness", "to_tangent_plane", "turn_about_normal", "twisting_stiffness",
-            "yield_spring", "yield_twist", "history_of", "set_history", "closing_power",
+            "yield_spring", "yield_twist", "history_of", "set_history", "set_memory", "closing_power",
             "pair_interaction", "contact_force", "contact_force_rows")
 
 
@@ -156,6 +156,15 @@ def set_history(p, rows, b, m, r):
     rows[b, HISTORY.roll_y, m] = r.roll_y
     rows[b, HISTORY.roll_z, m] = r.roll_z
     rows[b, HISTORY.twist, m] = r.twist
+
+
+def set_memory(p, rows, b, m, r):
+    """Write the MEMORY fields this law uses, the normal damping force and the contact flag,
+    at block b, place m of one set of the CPU engine's memory rows: its Result's friction
+    fields are always zero, so their rows keep the zeros they were made with (a pass then
+    writes 8 bytes of memory a pair instead of 36)."""
+    rows[b, MEMORY.damping, m] = r.damping
+    rows[b, MEMORY.in_contact, m] = r.in_contact
 
 
 def contact_force(delta, ri, rj, history, f_damp, p):

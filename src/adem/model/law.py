@@ -14,6 +14,8 @@ rolling and twisting parts in an orchestrator and provides
     HISTORY, ANTISYMMETRIC  its per-pair history's layout (float64; may be empty) and the
                           fields that change sign seen from the pair's other grain;
     history_of(p, rows, b, m), set_history(p, rows, b, m, result)  its history's rows;
+    set_memory(p, rows, b, m, result)   writes the MEMORY fields it uses into the CPU
+                          engine's memory rows (the others keep their zeros);
     reach(p)              how far apart [m] (−δ) two grains may still be in contact;
     closing_power(same geometry, p, memory) -> dissipated power per channel (4) [W];
     damping_constants(p) -> (η_t, η_r, η_w) of the limited friction's stability loads;
@@ -181,6 +183,11 @@ def set_history(p, rows, b, m, r):
     return module_of(p).set_history(p, rows, b, m, r)
 
 
+def set_memory(p, rows, b, m, r):
+    """Write the memory fields a law's result ``r`` uses into memory rows (the law of ``p``)."""
+    return module_of(p).set_memory(p, rows, b, m, r)
+
+
 def closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p, memory):
     """The last half of a leaving pair's dissipated work, per channel [W]: the law of ``p``."""
     return module_of(p).closing_power(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz,
@@ -204,6 +211,7 @@ overload(pair_interaction, inline="always", strict=False)(_law_of_type("pair_int
 overload(closing_power, inline="always", strict=False)(_law_of_type("closing_power", 17))
 overload(history_of, inline="always", strict=False)(_law_of_type("history_of", 0))
 overload(set_history, inline="always", strict=False)(_law_of_type("set_history", 0))
+overload(set_memory, inline="always", strict=False)(_law_of_type("set_memory", 0))
 
 
 def row_reader(params_class):

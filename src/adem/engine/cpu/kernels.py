@@ -239,21 +239,6 @@ def _memory_of(rows, b, m):
 
 
 @njit(cache=True, inline="always")
-def _set_memory(rows, b, m, memory):
-    """Write a pair's memory (the MEMORY fields of ``memory``, e.g. a layout.Result) at
-    block b, place m of one set of memory_rows."""
-    rows[b, MEMORY.damping, m] = memory.damping
-    rows[b, MEMORY.sliding_x, m] = memory.sliding_x
-    rows[b, MEMORY.sliding_y, m] = memory.sliding_y
-    rows[b, MEMORY.sliding_z, m] = memory.sliding_z
-    rows[b, MEMORY.rolling_x, m] = memory.rolling_x
-    rows[b, MEMORY.rolling_y, m] = memory.rolling_y
-    rows[b, MEMORY.rolling_z, m] = memory.rolling_z
-    rows[b, MEMORY.twisting, m] = memory.twisting
-    rows[b, MEMORY.in_contact, m] = memory.in_contact
-
-
-@njit(cache=True, inline="always")
 def _finish_grains(g0, g1, dt, x, v, w, f, t, f_ext, has_ext, inv_m, inv_i, x_ref, norm, load, load_next, limit2,
                    scales, impulse):
     """_finish_grain then _kick_drift_grain for grains g0 … g1 − 1 (flat N×3 arrays):
@@ -424,7 +409,7 @@ def pair_forces(x, v, w, radius, immobile, pi, pj, sx, sy, sz, frame, bounds, p,
                 s_pr[o] = r.power_rolling
                 s_pw[o] = r.power_twisting
                 s_ov[o] = r.overlap
-                _set_memory(new, ublk, m, r)
+                law.set_memory(p, new, ublk, m, r)
                 law.set_history(p, h_new, ublk, m, r)
             for n in range(u0, np.uint64(k1 - k0)):  # into the grains, in pair order
                 k = uk + n
