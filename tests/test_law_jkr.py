@@ -196,8 +196,10 @@ def test_cube_root_is_exact_to_rounding_over_its_stated_range():
     assert jkr.cube_root(8.0) == 2.0 and jkr.cube_root(1.0) == 1.0
 
 
-def test_equilibrium_radius_scaled_from_another_pair_is_that_pairs_own():
+def test_a0_and_critical_overlap_scaled_from_another_pair_are_that_pairs_own():
     for ratio in (1.0, 0.9, 0.5, 0.1, 1e-3, 2.0):
+        c = jkr.jkr_size_ratio(R_RED, ratio * R_RED)
         own = jkr.jkr_equilibrium_radius(GAMMA, ratio * R_RED, MODULUS)
-        assert jkr.jkr_equilibrium_radius_scaled(A0, R_RED, ratio * R_RED) == pytest.approx(own, rel=2e-15)
-    assert jkr.jkr_equilibrium_radius_scaled(A0, R_RED, R_RED) == A0
+        assert A0 * c * c == pytest.approx(own, rel=2e-15)
+        assert D_C * c == pytest.approx(jkr.jkr_critical_overlap(own, ratio * R_RED), rel=2e-15)
+    assert jkr.jkr_size_ratio(R_RED, R_RED) == 1.0

@@ -78,35 +78,36 @@ def cube_root(z):
     return y2 * (c2 + 2.0 * z) / (2.0 * c2 + z)
 
 
-def jkr_equilibrium_radius_scaled(a0_ref, r_red_ref, r_red):
-    """a0 [m] of a pair of reduced radius R* from a0_ref, that of reduced radius R*_ref:
-    a0 = a0_ref (R*/R*_ref)^(2/3) (a0 ∝ R*^(2/3), :func:`jkr_equilibrium_radius`), with
-    :func:`cube_root` (no ``pow``; to rounding for 3e-4 ≤ R*/R*_ref ≤ 3e3).  The law's
-    Params carry a0 of the largest grains' pair; a monodisperse body gives a0_ref itself.
+def jkr_size_ratio(r_red_ref, r_red):
+    """c = (R*/R*_ref)^(1/3) of a pair of reduced radius R* [m] against one of R*_ref [m],
+    with :func:`cube_root` (no ``pow``; to rounding for 1e-7 ≤ R*/R*_ref ≤ 1e7): the pair's
+    a0 = a0_ref c² (a0 ∝ R*^(2/3), :func:`jkr_equilibrium_radius`) and δ_c = δ_c,ref c
+    (δ_c ∝ a0²/R* ∝ R*^(1/3), :func:`jkr_critical_overlap`).  The law's Params carry a0 of
+    the largest grains' pair; a monodisperse body gives c = 1 exactly.
     """
-    t = r_red / r_red_ref
-    return a0_ref * cube_root(t * t)
+    return cube_root(r_red / r_red_ref)
 
 
-def jkr_contact_root(delta, a0, r_red):
+def jkr_contact_root(delta, delta_c):
     """y = sqrt(a/a0) of the contact radius a(δ) of the stable JKR branch, for δ ≥ −δ_c,
-    in closed form (the law's force and energy are polynomials in y:
-    :func:`jkr_normal_force_of_root`, :func:`jkr_energy_of_root`).
+    in closed form: a function of δ/δ_c alone (the law's force and energy are polynomials
+    in y: :func:`jkr_normal_force_of_root`, :func:`jkr_energy_of_root`).
 
-    With y = sqrt(a/a0) and s = 2 R* δ / a0², δ(a) (:func:`jkr_overlap`) reads
-    y⁴ − (2/3) y − s/2 = 0, a quartic without y² and y³ terms.  Ferrari's method: with m
-    the real root of the resolvent cubic m³ + (s/2) m − 1/18 = 0 and w = sqrt(2m), the
+    With y = sqrt(a/a0) and s = 2 R* δ / a0² = δ / (6^(1/3) δ_c), δ(a) (:func:`jkr_overlap`)
+    reads y⁴ − (2/3) y − s/2 = 0, a quartic without y² and y³ terms.  Ferrari's method: with
+    m the real root of the resolvent cubic m³ + (s/2) m − 1/18 = 0 and w = sqrt(2m), the
     largest root is y = (w + sqrt(4/(3w) − w²)) / 2.  The cubic's discriminant
     1/1296 + s³/216 is ≥ 0 on the whole range (0 at δ = −δ_c), so Cardano's formula
     needs no complex arithmetic: u = cbrt(1/36 + sqrt(D)), v = −s/(6u), and
-    m = u + v = (1/18) / (u² − uv + v²), the last form free of cancellation at large δ.
-    δ < −δ_c (no JKR contact) is clamped to −δ_c.  The cube root is :func:`cube_root`
-    (exact to rounding up to δ ≈ 10⁵ δ_c).
+    m = u + v = (1/18) / (u² − uv + v²) = 2u² / (36u⁴ + 6su² + s²), the last forms free of
+    cancellation at large δ.  δ < −δ_c (no JKR contact) is clamped to −δ_c.  The cube root
+    is :func:`cube_root` (exact to rounding up to δ ≈ 10⁵ δ_c).  Three square roots, a
+    cube root and three divisions.
     """
-    s = max(2.0 * r_red * delta / (a0 * a0), _S_BREAK)
+    s = max(delta / (_CBRT6 * delta_c), _S_BREAK)
     u = cube_root(1.0 / 36.0 + math.sqrt(max(1.0 / 1296.0 + s * s * s * (1.0 / 216.0), 0.0)))
     u2 = u * u
-    m = (1.0 / 18.0) / (u2 + s * (1.0 / 6.0) + s * s / (36.0 * u2))
+    m = 2.0 * u2 / ((36.0 * u2 + 6.0 * s) * u2 + s * s)
     w = math.sqrt(2.0 * m)
     return 0.5 * (w + math.sqrt(max(4.0 / (3.0 * w) - w * w, 0.0)))
 
@@ -114,7 +115,7 @@ def jkr_contact_root(delta, a0, r_red):
 def jkr_contact_radius(delta, a0, r_red):
     """Contact radius a(δ) = a0 y² [m] of the stable JKR branch, for δ ≥ −δ_c
     (y: :func:`jkr_contact_root`)."""
-    y = jkr_contact_root(delta, a0, r_red)
+    y = jkr_contact_root(delta, jkr_critical_overlap(a0, r_red))
     return a0 * y * y
 
 

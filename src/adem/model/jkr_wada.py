@@ -27,7 +27,7 @@ from collections import namedtuple
 
 from .contact import contact_torques, reduced_radius, relative_motion
 from .jkr import (cube_root, jkr_contact_root, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
-                  jkr_energy_of_root, jkr_equilibrium_radius, jkr_equilibrium_radius_scaled, jkr_equilibrium_stiffness,
+                  jkr_energy_of_root, jkr_equilibrium_radius, jkr_equilibrium_stiffness, jkr_size_ratio,
                   jkr_in_contact, jkr_normal_force_of_root, viscoelastic_coefficient)
 from .layout import MEMORY, OUT, Powers, slots
 from .wada import (CRITICAL_TWIST_ANGLE, critical_sliding_displacement, reduced_shear_modulus, rolling_stiffness,
@@ -68,11 +68,11 @@ JkrWadaParams = namedtuple("JkrWadaParams", (
 Params = JkrWadaParams
 
 COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "cube_root",
-            "jkr_equilibrium_radius_scaled", "jkr_contact_root", "jkr_critical_force", "jkr_critical_overlap",
+            "jkr_size_ratio", "jkr_contact_root", "jkr_critical_force", "jkr_critical_overlap",
             "jkr_damping_force", "jkr_energy_of_root", "jkr_equilibrium_radius", "jkr_in_contact",
             "jkr_normal_force_of_root", "critical_sliding_displacement", "rolling_stiffness",
             "rolling_torque", "sliding_stiffness", "to_tangent_plane", "turn_about_normal", "twisting_stiffness",
-            "yield_spring", "yield_twist", "history_of", "set_history", "set_memory", "closing_power",
+            "yield_spring", "yield_twist", "history_of", "set_history", "set_memory", "closing_power", "pair_scales",
             "pair_interaction", "contact_force", "contact_force_rows")
 
 
@@ -167,6 +167,15 @@ def set_memory(p, rows, b, m, r):
     rows[b, MEMORY.in_contact, m] = r.in_contact
 
 
+def pair_scales(p, r_red):
+    """(a0 [m], δ_c [m]) of a pair of reduced radius R* [m], scaled from those of the
+    largest grains' pair (Params.a0_max, r_max) by c = (R*/R*_max)^(1/3)
+    (jkr.jkr_size_ratio): a0 = a0_max c², δ_c = δ_c,max c."""
+    r_red_max = 0.5 * p.r_max
+    c = jkr_size_ratio(r_red_max, r_red)
+    return p.a0_max * c * c, jkr_critical_overlap(p.a0_max, r_red_max) * c
+
+
 def contact_force(delta, ri, rj, history, f_damp, p):
     """The force [N] along and across the normal of a pair at its last evaluation, from its
     overlap δ [m], radii [m], its HISTORY row after that evaluation and its normal damping
@@ -177,10 +186,10 @@ def contact_force(delta, ri, rj, history, f_damp, p):
     if history[HISTORY.jkr_contact] == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     r_red = reduced_radius(ri, rj)
-    a0 = jkr_equilibrium_radius_scaled(p.a0_max, 0.5 * p.r_max, r_red)
-    f_c = jkr_critical_force(p.surface_energy, r_red)
+    a0, delta_c = pair_scales(p, r_red)
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
-    return (jkr_normal_force_of_root(jkr_contact_root(delta, a0, r_red), f_c) + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
+    return (jkr_normal_force_of_root(jkr_contact_root(delta, delta_c), jkr_critical_force(p.surface_energy, r_red))
+            + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
             -k_s * history[HISTORY.slide_z])
 
 
@@ -217,12 +226,11 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
         dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p.lever)
     r_red = reduced_radius(ri, rj)
-    a0 = jkr_equilibrium_radius_scaled(p.a0_max, 0.5 * p.r_max, r_red)
+    a0, delta_c = pair_scales(p, r_red)
     f_c = jkr_critical_force(p.surface_energy, r_red)
-    delta_c = jkr_critical_overlap(a0, r_red)
     was = history[HISTORY.jkr_contact]
     on = jkr_in_contact(delta, delta_c, was)
-    y = jkr_contact_root(delta, a0, r_red)
+    y = jkr_contact_root(delta, delta_c)
     a = a0 * y * y
     u = jkr_energy_of_root(y, f_c, delta_c)
     inv_dt = 1.0 / dt if dt > 0.0 else 0.0
@@ -233,7 +241,8 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     sx = sy = sz = rx = ry = rz = phi = 0.0
     d_s = d_r = d_w = 0.0
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
-    k_r = rolling_stiffness(f_c, r_red, p.rolling_scale)
+    # F_c/R* = 3πγ for every pair: k_r = 4 f_r F_c/R* is the same for all (no division a pair)
+    k_r = rolling_stiffness(jkr_critical_force(p.surface_energy, 1.0), 1.0, p.rolling_scale)
     k_t = twisting_stiffness(p.shear_red, a0, p.twisting_scale)
     if on:
         fn = jkr_normal_force_of_root(y, f_c)
