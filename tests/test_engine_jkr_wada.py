@@ -162,7 +162,7 @@ def test_twisting_spring_beyond_its_critical_angle_yields_and_dissipates_through
     turn = 0.5 * (rel0 + _relative_spin(sim, N_HAT)) * 200 * DT_JKR
     phi_c = wada.CRITICAL_TWIST_ANGLE
     assert turn == pytest.approx(5 * phi_c, rel=0.05)
-    assert obs["dissipated_twisting"] == pytest.approx(K_TWIST * phi_c * (turn - phi_c), rel=2e-3)
+    assert obs["dissipated_twisting"] == pytest.approx(K_TWIST * phi_c * (turn - phi_c), rel=1e-3)
     assert obs["dissipated_rolling"] + obs["dissipated_sliding"] < 1e-9 * obs["dissipated_twisting"]
     assert abs(obs["total_energy"] - e0) < 1e-3 * obs["dissipated_twisting"]
 
