@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# two pytest-xdist workers, a test module each at a time (the suite alone keeps about one
+# core busy: 17:43 serial, 8:02 so on this 2-core machine)
 test: venv
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 demo: venv
 	$(BIN)/adem run examples/quick.toml --out runs/quick --force
