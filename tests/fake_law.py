@@ -15,7 +15,7 @@ COMPILED = ("history_of", "set_history", "relative_motion", "reduced_radius", "n
             "trapezoid_powers", "closing_power", "pair_interaction")
 
 
-def parameters(material, lever, inv_bound, contact=None, r_max=None):
+def parameters(material, lever, inv_bound, contact=None, r_max=None, r_min=None):
     p = seed_parameters(material, lever, inv_bound)
     return Params(p.modulus, p.damping_time, p.gamma_eff, p.lever)
 

@@ -258,3 +258,18 @@ def test_contact_forces_compiled_are_those_of_the_law_s_plain_function_per_pair(
     assert len(i) == len(want) > 100
     # (the normal force is a difference of terms of order F_c: rounding of order 1e-12 F_c)
     np.testing.assert_allclose(force, np.array(want), rtol=1e-12, atol=1e-11 * SILICA.jkr_critical_force)
+
+
+def test_a_body_whose_radii_differ_more_than_the_law_scales_is_refused():
+    """A pair's a0 and δ_c are scaled from the largest pair's (jkr.jkr_size_ratios), exact
+    for radii within a factor 1/MIN_RADIUS_RATIO = 1000: beyond it the Simulation refuses
+    the law, naming it and the radii; the seed's law takes any spread."""
+    from adem.model import jkr_wada
+
+    state = colliding_pair(0.1, densities=SILICA.density, dt=DT_JKR)
+    state.radii[1] = 0.9 * jkr_wada.MIN_RADIUS_RATIO * state.radii[0]
+    with pytest.raises(ValueError, match=r"jkr \+ wada: the grain radii span"):
+        jkr_simulation(state, check_time_step=False)
+    adem.Simulation(state, dt=DT_JKR, threads=1, check_time_step=False)
+    state.radii[1] = 1.1 * jkr_wada.MIN_RADIUS_RATIO * state.radii[0]
+    jkr_simulation(state, check_time_step=False)

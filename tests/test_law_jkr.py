@@ -37,7 +37,7 @@ def test_jkr_constants_match_their_definitions():
 
 def test_jkr_contact_radius_solves_the_jkr_relation_over_the_whole_range():
     t = np.concatenate([[-1.0, 100.0, 0.0], np.linspace(-1.0, 1.0, 4001), np.geomspace(1.0, 100.0, 1001),
-                        -1.0 + np.geomspace(1e-12, 1e-3, 50)])
+                        np.geomspace(100.0, 1e8, 301), -1.0 + np.geomspace(1e-12, 1e-3, 50)])
     worst = 0.0
     for ti in t:
         delta = ti * D_C
@@ -189,17 +189,20 @@ def test_head_on_sticking_threshold_and_rebound_speed_of_two_jkr_grains():
         assert v_out == pytest.approx(math.sqrt(v * v - v_c * v_c), rel=0.02)
 
 
-def test_cube_root_is_exact_to_rounding_over_its_stated_range():
-    z = np.concatenate([np.geomspace(1e-7, 1e7, 4001), [1.0, 1.0 / 36.0, 8.0, 0.125]])
-    got = np.array([jkr.cube_root(v) for v in z])
-    assert np.max(np.abs(got / np.cbrt(z) - 1.0)) < 1e-15
-    assert jkr.cube_root(8.0) == 2.0 and jkr.cube_root(1.0) == 1.0
+def test_size_ratios_are_the_cube_root_and_its_inverse_to_rounding_over_their_stated_range():
+    z = np.concatenate([np.geomspace(1e-3, 1.0, 4001), [1.0, 0.125, 1.0 / 27.0]])
+    got = np.array([jkr.jkr_size_ratios(R_RED, v * R_RED) for v in z])
+    assert np.max(np.abs(got[:, 0] / np.cbrt(z) - 1.0)) < 1e-15
+    assert np.max(np.abs(got[:, 1] * np.cbrt(z) - 1.0)) < 1e-15
+    assert jkr.jkr_size_ratios(R_RED, R_RED)[1] == 1.0  # the guess is 1 there, and Halley keeps it
+    # beyond the range as the docstring says
+    assert abs(jkr.jkr_size_ratios(1.0, 1e-4)[0] / np.cbrt(1e-4) - 1.0) < 4e-6
 
 
 def test_a0_and_critical_overlap_scaled_from_another_pair_are_that_pairs_own():
-    for ratio in (1.0, 0.9, 0.5, 0.1, 1e-3, 2.0):
-        c = jkr.jkr_size_ratio(R_RED, ratio * R_RED)
+    for ratio in (1.0, 0.9, 0.5, 0.1, 1e-3):
+        c = jkr.jkr_size_ratios(R_RED, ratio * R_RED)[0]
         own = jkr.jkr_equilibrium_radius(GAMMA, ratio * R_RED, MODULUS)
         assert A0 * c * c == pytest.approx(own, rel=2e-15)
         assert D_C * c == pytest.approx(jkr.jkr_critical_overlap(own, ratio * R_RED), rel=2e-15)
-    assert jkr.jkr_size_ratio(R_RED, R_RED) == 1.0
+    assert jkr.jkr_size_ratios(R_RED, R_RED)[0] == pytest.approx(1.0, abs=3e-16)

@@ -207,7 +207,7 @@ def test_law_functions_keep_to_the_kernel_rules(module):
 
 def test_law_functions_compile_with_numba_to_the_same_numbers():
     cases = [
-        (jkr.jkr_contact_root, (-0.7 * 1.4e-10, 1.4e-10)), (jkr.jkr_contact_root, (3e-9, 1.4e-10)),
+        (jkr.jkr_contact_root_of_s, (-0.7 / 6 ** (1 / 3),)), (jkr.jkr_contact_root_of_s, (3e-9 / 1.4e-10,)),
         (jkr.jkr_normal_force_of_root, (0.95, F_C)), (jkr.jkr_energy_of_root, (1.05, F_C, 1.4e-10)),
         (jkr.jkr_in_contact, (-1e-10, 1.4e-10, 1.0)), (jkr.jkr_in_contact, (-1e-10, 1.4e-10, 0.0)),
         (jkr.jkr_in_contact, (-1e-10, 1.4e-10, True)), (jkr.jkr_in_contact, (-2e-10, 1.4e-10, True)),
@@ -218,7 +218,7 @@ def test_law_functions_compile_with_numba_to_the_same_numbers():
         (wada.rolling_torque, (0.0, 0.6, 0.8, 1e-9, 2e-9, -1e-9, R_RED)),
         (wada.to_tangent_plane, (1e-10, 2e-10, 3e-10, 0.0, 0.6, 0.8)),
         (wada.turn_about_normal, (1e-10, 2e-10, 3e-10, 0.0, 0.6, 0.8, 0.1)),
-        (jkr.cube_root, (0.07,)), (jkr.jkr_size_ratio, (R_RED, 0.3 * R_RED)),
+        (jkr.jkr_contact_root_of_s, (-1.0,)), (jkr.jkr_contact_root_of_s, (2.0 / 3.0,)),
     ]
     kernels = law.compiled(jkr_wada)  # the law's functions as the kernels compile them (calls between them too)
     for func, args in cases:

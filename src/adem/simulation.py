@@ -191,7 +191,7 @@ class Simulation:
         self.check_time_step = bool(check_time_step)
         self.params = self.contact.parameters(self.material, LEVER_ARMS[lever_arm],
                                               1.0 / STABILITY_BOUND if friction == "limited" else 0.0,
-                                              float(self.state.radii.max()))
+                                              float(self.state.radii.max()), float(self.state.radii.min()))
         if check_time_step:
             self._check_time_step()
         n = len(self.state)

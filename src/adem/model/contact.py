@@ -58,9 +58,11 @@ DmtViscousParams = namedtuple("DmtViscousParams", (
 Params = DmtViscousParams
 
 
-def parameters(material, lever: float, inv_bound: float, contact=None, r_max: float | None = None) -> Params:
+def parameters(material, lever: float, inv_bound: float, contact=None, r_max: float | None = None,
+               r_min: float | None = None) -> Params:
     """The law's Params for an adem.Material (module docs of adem.model.law; this law reads
-    nothing of the adem.Contact ``contact`` nor the largest radius ``r_max``)."""
+    nothing of the adem.Contact ``contact`` nor the grain radii r_max, r_min: it holds for
+    any)."""
     eta_t, eta_r, eta_w = material.damping()
     return Params(float(material.reduced_modulus), float(material.shear_modulus), float(material.damping_time),
                   float(material.gamma_eff), float(material.rolling_length), float(eta_t), float(eta_r),

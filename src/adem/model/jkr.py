@@ -26,6 +26,9 @@ import math
 
 _CBRT6 = 6.0 ** (1.0 / 3.0)
 _S_BREAK = -(6.0 ** (-1.0 / 3.0))  # 2 R* δ / a0² at δ = −δ_c
+# the rational first guess of jkr_size_ratios: the (a, b) of (a + b z)/(1 + (a + b − 1) z) with
+# the least largest relative error from z^(1/3) over 10⁻³ ≤ z ≤ 1 (a search on a grid)
+_SIZE_GUESS = (0.11, 7.658227848101266)
 _SEPARATION_WORK = 4.0 / 45.0 * (1.0 + 3.0 * 2.0 ** (5.0 / 3.0))  # W / (F_c δ_c)
 
 
@@ -62,54 +65,73 @@ def jkr_overlap(a, a0, r_red):
     return (a * a - 2.0 / 3.0 * math.sqrt(a0 * a0 * a0 * a)) / r_red
 
 
-def cube_root(z):
-    """z^(1/3) for z > 0 without ``pow`` (which a SIMD loop runs lane by lane): the guess
-    z^(5/16) = z^(1/4) z^(1/16) from four square roots, then three Halley steps
-    y ← y (y³ + 2z)/(2y³ + z), each cubing the relative error.  Correct to 1e-15 relative
-    (rounding) for 1e-7 ≤ z ≤ 1e7 (tested); the error grows outside that range.
-    """
-    g = math.sqrt(math.sqrt(z))
-    y0 = g * math.sqrt(math.sqrt(g))
-    c0 = y0 * y0 * y0
-    y1 = y0 * (c0 + 2.0 * z) / (2.0 * c0 + z)
-    c1 = y1 * y1 * y1
-    y2 = y1 * (c1 + 2.0 * z) / (2.0 * c1 + z)
-    c2 = y2 * y2 * y2
-    return y2 * (c2 + 2.0 * z) / (2.0 * c2 + z)
+def _halley_cube_root(t, r, r_ref):
+    """One Halley step t ← t (t³ + 2w)/(2t³ + w) towards w^(1/3), w = r_ref/r, written
+    with r and r_ref so that it takes no division for w: it cubes the relative error."""
+    c = t * t * t * r
+    return t * (c + 2.0 * r_ref) / (2.0 * c + r_ref)
 
 
-def jkr_size_ratio(r_red_ref, r_red):
-    """c = (R*/R*_ref)^(1/3) of a pair of reduced radius R* [m] against one of R*_ref [m],
-    with :func:`cube_root` (no ``pow``; to rounding for 1e-7 ≤ R*/R*_ref ≤ 1e7): the pair's
-    a0 = a0_ref c² (a0 ∝ R*^(2/3), :func:`jkr_equilibrium_radius`) and δ_c = δ_c,ref c
-    (δ_c ∝ a0²/R* ∝ R*^(1/3), :func:`jkr_critical_overlap`).  The law's Params carry a0 of
-    the largest grains' pair; a monodisperse body gives c = 1 exactly.
+def jkr_size_ratios(r_red_ref, r_red):
+    """(c, 1/c), c = (R*/R*_ref)^(1/3), of a pair of reduced radius R* ≤ R*_ref [m] against
+    one of R*_ref [m]: the pair's a0 = a0_ref c² (a0 ∝ R*^(2/3), :func:`jkr_equilibrium_radius`)
+    and δ_c = δ_c,ref c (δ_c ∝ a0²/R* ∝ R*^(1/3), :func:`jkr_critical_overlap`).  The law's
+    Params carry a0 of the largest grains' pair.
+    Without ``pow`` (which a SIMD loop runs lane by lane) and without square roots: 1/c =
+    (R*_ref/R*)^(1/3) from the rational guess (1 + (a + b − 1) z)/(a + b z), z = R*/R*_ref
+    (_SIZE_GUESS; within 19 % for 10⁻³ ≤ z ≤ 1 and exactly 1 at z = 1), then three Halley
+    steps, each cubing the relative error; c = z (1/c)² (z a product: R*_ref is the same
+    for every pair, so 1/R*_ref is taken once).  To rounding (a few units of the last place)
+    for 10⁻³ ≤ z ≤ 1, radii that differ up to a thousandfold (tested; Simulation refuses
+    more); 3·10⁻⁶ at z = 10⁻⁴.  Four divisions.
     """
-    return cube_root(r_red / r_red_ref)
+    a, b = _SIZE_GUESS
+    guess = a * r_red_ref + b * r_red  # 1 + (a + b − 1) z = (a + b z) + (1 − a)(1 − z): 1/c0 = 1 at z = 1
+    t = (guess + (1.0 - a) * (r_red_ref - r_red)) / guess
+    t = _halley_cube_root(t, r_red, r_red_ref)
+    t = _halley_cube_root(t, r_red, r_red_ref)
+    t = _halley_cube_root(t, r_red, r_red_ref)
+    return t * t * (r_red * (1.0 / r_red_ref)), t
+
+
+def _halley_resolvent(q, s):
+    """One Halley step on h(q) = q³ − 9 s q² − 18, the resolvent cubic of
+    :func:`jkr_contact_root_of_s` for q = 1/m: q ← q − 2 h h'/(2 h'² − h h'')."""
+    h = (q - 9.0 * s) * q * q - 18.0
+    slope = (3.0 * q - 18.0 * s) * q
+    return q - 2.0 * h * slope / (2.0 * slope * slope - h * (6.0 * q - 18.0 * s))
+
+
+def jkr_contact_root_of_s(s):
+    """y = sqrt(a/a0) of the contact radius a of the stable JKR branch at s = 2 R* δ / a0²
+    = δ / (6^(1/3) δ_c) ≥ −6^(−1/3) (the break, δ = −δ_c; s below it is clamped to it).
+    δ(a) (:func:`jkr_overlap`) reads y⁴ − (2/3) y − s/2 = 0, a quartic without y² and y³
+    terms.  Ferrari's method: with m the positive root of the resolvent cubic
+    m³ + (s/2) m − 1/18 = 0 and w = sqrt(2m), the largest root is
+    y = (w + sqrt(4/(3w) − w²)) / 2.  Here q = 1/m, the root of q³ − 9 s q² − 18 = 0
+    (simple on the whole range, also at the break, where the quartic's two largest roots
+    meet), by three Halley steps (_halley_resolvent) from q0 = (9s + sqrt(81s² − 26s + 28))/2
+    (within 2.5 % of q for every s, and q0 → 9s as q does at large s); then w = sqrt(2/q)
+    and 4/(3w) = (2/3) q w.  Exact to rounding (tested up to δ = 10⁸ δ_c), but for the
+    conditioning at the break: there y − y_break ∝ sqrt(s − s_break), and y is as exact as
+    s allows (10⁻¹³ at s − s_break = 10⁻⁶).  Three square roots and four divisions, no
+    ``pow`` and no branch.
+    """
+    s = max(s, _S_BREAK)
+    q = 0.5 * (9.0 * s + math.sqrt((81.0 * s - 26.0) * s + 28.0))
+    q = _halley_resolvent(q, s)
+    q = _halley_resolvent(q, s)
+    q = _halley_resolvent(q, s)
+    w = math.sqrt(2.0 / q)
+    return 0.5 * (w + math.sqrt(max((2.0 / 3.0) * q * w - w * w, 0.0)))
 
 
 def jkr_contact_root(delta, delta_c):
-    """y = sqrt(a/a0) of the contact radius a(δ) of the stable JKR branch, for δ ≥ −δ_c,
-    in closed form: a function of δ/δ_c alone (the law's force and energy are polynomials
-    in y: :func:`jkr_normal_force_of_root`, :func:`jkr_energy_of_root`).
-
-    With y = sqrt(a/a0) and s = 2 R* δ / a0² = δ / (6^(1/3) δ_c), δ(a) (:func:`jkr_overlap`)
-    reads y⁴ − (2/3) y − s/2 = 0, a quartic without y² and y³ terms.  Ferrari's method: with
-    m the real root of the resolvent cubic m³ + (s/2) m − 1/18 = 0 and w = sqrt(2m), the
-    largest root is y = (w + sqrt(4/(3w) − w²)) / 2.  The cubic's discriminant
-    1/1296 + s³/216 is ≥ 0 on the whole range (0 at δ = −δ_c), so Cardano's formula
-    needs no complex arithmetic: u = cbrt(1/36 + sqrt(D)), v = −s/(6u), and
-    m = u + v = (1/18) / (u² − uv + v²) = 2u² / (36u⁴ + 6su² + s²), the last forms free of
-    cancellation at large δ.  δ < −δ_c (no JKR contact) is clamped to −δ_c.  The cube root
-    is :func:`cube_root` (exact to rounding up to δ ≈ 10⁵ δ_c).  Three square roots, a
-    cube root and three divisions.
-    """
-    s = max(delta / (_CBRT6 * delta_c), _S_BREAK)
-    u = cube_root(1.0 / 36.0 + math.sqrt(max(1.0 / 1296.0 + s * s * s * (1.0 / 216.0), 0.0)))
-    u2 = u * u
-    m = 2.0 * u2 / ((36.0 * u2 + 6.0 * s) * u2 + s * s)
-    w = math.sqrt(2.0 * m)
-    return 0.5 * (w + math.sqrt(max(4.0 / (3.0 * w) - w * w, 0.0)))
+    """y = sqrt(a/a0) of the contact radius a(δ) of the stable JKR branch, for δ ≥ −δ_c
+    (clamped to −δ_c below), a function of δ/δ_c alone: :func:`jkr_contact_root_of_s` at
+    s = δ / (6^(1/3) δ_c).  The law's force and energy are polynomials in y
+    (:func:`jkr_normal_force_of_root`, :func:`jkr_energy_of_root`)."""
+    return jkr_contact_root_of_s(delta / (_CBRT6 * delta_c))
 
 
 def jkr_contact_radius(delta, a0, r_red):

@@ -26,8 +26,9 @@ import math
 from collections import namedtuple
 
 from .contact import contact_torques, reduced_radius, relative_motion
-from .jkr import (cube_root, jkr_contact_root, jkr_critical_force, jkr_critical_overlap, jkr_damping_force,
-                  jkr_energy_of_root, jkr_equilibrium_radius, jkr_equilibrium_stiffness, jkr_size_ratio,
+from .jkr import (_CBRT6, _halley_cube_root, _halley_resolvent, jkr_contact_root_of_s, jkr_critical_force,
+                  jkr_critical_overlap, jkr_damping_force,
+                  jkr_energy_of_root, jkr_equilibrium_radius, jkr_equilibrium_stiffness, jkr_size_ratios,
                   jkr_in_contact, jkr_normal_force_of_root, viscoelastic_coefficient)
 from .layout import MEMORY, OUT, Powers, slots
 from .wada import (CRITICAL_TWIST_ANGLE, critical_sliding_displacement, reduced_shear_modulus, rolling_stiffness,
@@ -67,8 +68,8 @@ JkrWadaParams = namedtuple("JkrWadaParams", (
 ))
 Params = JkrWadaParams
 
-COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "cube_root",
-            "jkr_size_ratio", "jkr_contact_root", "jkr_critical_force", "jkr_critical_overlap",
+COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "_halley_cube_root", "_halley_resolvent",
+            "jkr_size_ratios", "jkr_contact_root_of_s", "jkr_critical_force", "jkr_critical_overlap",
             "jkr_damping_force", "jkr_energy_of_root", "jkr_equilibrium_radius", "jkr_in_contact",
             "jkr_normal_force_of_root", "critical_sliding_displacement", "rolling_stiffness",
             "rolling_torque", "sliding_stiffness", "to_tangent_plane", "turn_about_normal", "twisting_stiffness",
@@ -76,14 +77,25 @@ COMPILED = ("relative_motion", "reduced_radius", "contact_torques", "cube_root",
             "pair_interaction", "contact_force", "contact_force_rows")
 
 
-def parameters(material, lever: float, inv_bound: float, contact=None, r_max: float | None = None) -> Params:
+# the smallest r_min/r_max the law holds for: a pair's a0 and δ_c are scaled from the largest
+# pair's with jkr.jkr_size_ratios, exact to rounding for R*/R*_max ≥ 10⁻³
+MIN_RADIUS_RATIO = 1e-3
+
+
+def parameters(material, lever: float, inv_bound: float, contact=None, r_max: float | None = None,
+               r_min: float | None = None) -> Params:
     """The law's Params for an adem.Material, the WadaParameters of the adem.Contact
     ``contact`` (default: Wada et al. 2007) and the largest grain radius r_max [m] (default
-    the material's); ``inv_bound`` (the seed law's friction scheme) does not apply."""
+    the material's); ``inv_bound`` (the seed law's friction scheme) does not apply.  A
+    ValueError if the smallest radius r_min [m] is below MIN_RADIUS_RATIO r_max."""
     from .material import WadaParameters
 
     w = WadaParameters() if contact is None or contact.wada is None else contact.wada
     r_top = float(material.radius if r_max is None else r_max)
+    if r_min is not None and not r_min >= MIN_RADIUS_RATIO * r_top:
+        raise ValueError(f"contact law jkr + wada: the grain radii span {r_min:.3g} … {r_top:.3g} m; the law scales "
+                         f"a pair's a0 and δ_c from the largest pair's (adem.model.jkr.jkr_size_ratios), exact for "
+                         f"radii within a factor {1 / MIN_RADIUS_RATIO:.0f} of each other only")
     return Params(float(material.reduced_modulus), float(material.surface_energy), float(material.poisson_ratio),
                   float(reduced_shear_modulus(material.youngs_modulus, material.poisson_ratio)),
                   float(material.rolling_length), float(CRITICAL_TWIST_ANGLE), float(w.rolling_stiffness_scale),
@@ -168,12 +180,15 @@ def set_memory(p, rows, b, m, r):
 
 
 def pair_scales(p, r_red):
-    """(a0 [m], δ_c [m]) of a pair of reduced radius R* [m], scaled from those of the
-    largest grains' pair (Params.a0_max, r_max) by c = (R*/R*_max)^(1/3)
-    (jkr.jkr_size_ratio): a0 = a0_max c², δ_c = δ_c,max c."""
+    """(a0 [m], δ_c [m], 1/(6^(1/3) δ_c) [1/m]) of a pair of reduced radius R* [m], scaled
+    from those of the largest grains' pair (Params.a0_max, r_max) by c = (R*/R*_max)^(1/3)
+    (jkr.jkr_size_ratios): a0 = a0_max c², δ_c = δ_c,max c.  The last turns δ into the s
+    of jkr.jkr_contact_root_of_s with a product (the constants of the largest pair are the
+    same for every pair, and the compiled loop takes their divisions once)."""
     r_red_max = 0.5 * p.r_max
-    c = jkr_size_ratio(r_red_max, r_red)
-    return p.a0_max * c * c, jkr_critical_overlap(p.a0_max, r_red_max) * c
+    delta_c_max = jkr_critical_overlap(p.a0_max, r_red_max)
+    c, inv_c = jkr_size_ratios(r_red_max, r_red)
+    return p.a0_max * c * c, delta_c_max * c, inv_c * (1.0 / (_CBRT6 * delta_c_max))
 
 
 def contact_force(delta, ri, rj, history, f_damp, p):
@@ -186,9 +201,10 @@ def contact_force(delta, ri, rj, history, f_damp, p):
     if history[HISTORY.jkr_contact] == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     r_red = reduced_radius(ri, rj)
-    a0, delta_c = pair_scales(p, r_red)
+    a0, delta_c, s_scale = pair_scales(p, r_red)
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
-    return (jkr_normal_force_of_root(jkr_contact_root(delta, delta_c), jkr_critical_force(p.surface_energy, r_red))
+    return (jkr_normal_force_of_root(jkr_contact_root_of_s(delta * s_scale), jkr_critical_force(p.surface_energy,
+                                                                                                  r_red))
             + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
             -k_s * history[HISTORY.slide_z])
 
@@ -226,11 +242,11 @@ def pair_interaction(dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy,
     (delta, nx, ny, nz, v_n, vtx, vty, vtz, wrx, wry, wrz, ww, li, lj) = relative_motion(
         dx, dy, dz, ri, rj, vix, viy, viz, vjx, vjy, vjz, wix, wiy, wiz, wjx, wjy, wjz, p.lever)
     r_red = reduced_radius(ri, rj)
-    a0, delta_c = pair_scales(p, r_red)
+    a0, delta_c, s_scale = pair_scales(p, r_red)
     f_c = jkr_critical_force(p.surface_energy, r_red)
     was = history[HISTORY.jkr_contact]
     on = jkr_in_contact(delta, delta_c, was)
-    y = jkr_contact_root(delta, delta_c)
+    y = jkr_contact_root_of_s(delta * s_scale)
     a = a0 * y * y
     u = jkr_energy_of_root(y, f_c, delta_c)
     inv_dt = 1.0 / dt if dt > 0.0 else 0.0

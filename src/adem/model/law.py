@@ -4,9 +4,11 @@ A law is one module (the seed's: adem.model.contact) that composes its normal, s
 rolling and twisting parts in an orchestrator and provides
 
     Params                a namedtuple class of its parameters, read by name (p.modulus);
-    parameters(material, lever, inv_bound)   a Params for a Material [SI] (lever: 0 for
-                          the torque lever R_i, 1 for R_i − δ/2; inv_bound: 1/c of the
-                          ``limited`` friction, 0 for the explicit one);
+    parameters(material, lever, inv_bound, contact, r_max, r_min)   a Params for a
+                          Material [SI] (lever: 0 for the torque lever R_i, 1 for R_i − δ/2;
+                          inv_bound: 1/c of the ``limited`` friction, 0 for the explicit one;
+                          the adem.Contact; the largest and smallest grain radii [m], a
+                          ValueError for a spread the law does not hold for);
     pair_interaction(dx, dy, dz, ri, rj, v_i (3), v_j (3), ω_i (3), ω_j (3), p, memory,
                      history, load_i, load_j, dt) -> a flat namedtuple of OUT's, MEMORY's and
                           its HISTORY's fields (adem.model.layout; dt: the time since the last
@@ -101,10 +103,11 @@ class Contact:
             raise ValueError(f"contact: unknown key(s) {sorted(unknown)}; known: normal, friction, wada")
         return cls(**d)
 
-    def parameters(self, material, lever: float, inv_bound: float, r_max: float):
+    def parameters(self, material, lever: float, inv_bound: float, r_max: float, r_min: float | None = None):
         """The law's Params (its module's ``parameters``) for a Material, the torque lever
-        (0 or 1), the friction bound 1/c (0: explicit) and the largest grain radius [m]."""
-        return self.module().parameters(material, lever, inv_bound, self, r_max)
+        (0 or 1), the friction bound 1/c (0: explicit) and the largest and smallest grain
+        radii [m] (a ValueError if the law does not hold for that spread)."""
+        return self.module().parameters(material, lever, inv_bound, self, r_max, r_min)
 
 
 def law_module(normal: str, friction: str):
