@@ -27,9 +27,9 @@ from collections import namedtuple
 
 from .contact import contact_torques, reduced_radius, relative_motion
 from .jkr import (_CBRT6, _halley_cube_root, _halley_resolvent, jkr_contact_root_of_s, jkr_critical_force,
-                  jkr_critical_overlap, jkr_damping_force,
-                  jkr_energy_of_root, jkr_equilibrium_radius, jkr_equilibrium_stiffness, jkr_size_ratios,
-                  jkr_in_contact, jkr_normal_force_of_root, viscoelastic_coefficient)
+                  jkr_critical_overlap, jkr_damping_force, jkr_energy_of_root, jkr_equilibrium_radius,
+                  jkr_equilibrium_stiffness, jkr_in_contact, jkr_normal_force_of_root, jkr_size_ratios,
+                  viscoelastic_coefficient)
 from .layout import MEMORY, OUT, Powers, slots
 from .wada import (CRITICAL_TWIST_ANGLE, critical_sliding_displacement, reduced_shear_modulus, rolling_stiffness,
                    rolling_torque, sliding_stiffness, to_tangent_plane, turn_about_normal, twisting_stiffness,
