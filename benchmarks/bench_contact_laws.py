@@ -16,7 +16,9 @@ list's halos, which the two slabs straddle (16 chunks for the seed's, 8 for JKR'
 that engine choice, not the law, would then be part of the ratio.  ``--chunks own`` lets
 each law's engine pick its own.  Reported: the median
 over the rounds of the wall-clock time per grain-step [ns] of each law, and the median of
-the per-round ratio jkr/dmt (the target is ≤ 1.5); beside it the same ratio of the CPU time
+the per-round ratio jkr/dmt (the target is ≤ TARGET = 1.5), with its quartiles and the
+share of the rounds at or below the target (on a shared host single rounds scatter by
+tens of per cent, hence the default 15 rounds); beside it the same ratio of the CPU time
 the process used (time.process_time, all its threads: less disturbed than the wall clock
 when other processes share the cores, but it counts the threads' spinning at barriers).  Each
 law runs its own slab, grown from the same seed with the bonds at that law's rest overlap
@@ -45,6 +47,7 @@ import adem  # noqa: E402
 import bench_throughput  # noqa: E402
 
 LAWS = {"dmt+viscous": adem.Contact(), "jkr+wada": adem.Contact("jkr", "wada")}
+TARGET = 1.5  # the most jkr + wada may cost per grain-step against dmt + viscous (issue 27)
 
 
 def time_law(state, material, contact, threads, steps, warmup, dt, chunks=None) -> dict:
@@ -68,9 +71,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--width", type=float, default=bench_throughput.WIDTH)
     ap.add_argument("--length", type=float, default=bench_throughput.LENGTH)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=500)
+    ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--warmup", type=int, default=50)
-    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=15)
     ap.add_argument("--dt", type=float, default=bench_throughput.DT)
     ap.add_argument("--chunks", choices=("seed", "own"), default="seed",
                     help="seed: both laws with the seed law's work chunks; own: each law's engine picks")
@@ -97,8 +100,10 @@ def main(argv=None) -> dict:
         out[f"{name}_default_dt"] = contact.module().DEFAULT_DT
         out[f"{name}_simulated_ns_per_wall_s"] = statistics.median(r[f"{name}@default_dt"]["simulated_ns_per_wall_s"]
                                                                    for r in rounds)
-    out["ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["ns_per_grain_step"] / r["dmt+viscous"]
-                                                  ["ns_per_grain_step"] for r in rounds)
+    ratios = [r["jkr+wada"]["ns_per_grain_step"] / r["dmt+viscous"]["ns_per_grain_step"] for r in rounds]
+    out["ratio_jkr_over_dmt"] = statistics.median(ratios)
+    out["ratio_quartiles"] = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3
+    out["share_of_rounds_within_target"] = sum(r <= TARGET for r in ratios) / len(ratios)
     out["cpu_ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["cpu_ns_per_grain_step"] / r["dmt+viscous"]
                                                       ["cpu_ns_per_grain_step"] for r in rounds)
     print(json.dumps({k: v for k, v in out.items() if k != "rounds"}, indent=1))
