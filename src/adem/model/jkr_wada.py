@@ -202,11 +202,10 @@ def contact_force(delta, ri, rj, history, f_damp, p):
         return 0.0, 0.0, 0.0, 0.0
     r_red = reduced_radius(ri, rj)
     a0, delta_c, s_scale = pair_scales(p, r_red)
+    f_c = jkr_critical_force(p.surface_energy, r_red)
     k_s = sliding_stiffness(p.shear_red, a0, p.sliding_scale)
-    return (jkr_normal_force_of_root(jkr_contact_root_of_s(delta * s_scale), jkr_critical_force(p.surface_energy,
-                                                                                                  r_red))
-            + f_damp, -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y],
-            -k_s * history[HISTORY.slide_z])
+    return (jkr_normal_force_of_root(jkr_contact_root_of_s(delta * s_scale), f_c) + f_damp,
+            -k_s * history[HISTORY.slide_x], -k_s * history[HISTORY.slide_y], -k_s * history[HISTORY.slide_z])
 
 
 def contact_force_rows(delta, ri, rj, history, f_damp, p, out):
