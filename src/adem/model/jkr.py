@@ -65,11 +65,14 @@ def jkr_overlap(a, a0, r_red):
     return (a * a - 2.0 / 3.0 * math.sqrt(a0 * a0 * a0 * a)) / r_red
 
 
-def _halley_cube_root(t, r, r_ref):
-    """One Halley step t ← t (t³ + 2w)/(2t³ + w) towards w^(1/3), w = r_ref/r, written
-    with r and r_ref so that it takes no division for w: it cubes the relative error."""
-    c = t * t * t * r
-    return t * (c + 2.0 * r_ref) / (2.0 * c + r_ref)
+def _halley_cube_root(p, q, z):
+    """One Halley step t ← t (z t³ + 2)/(2 z t³ + 1) towards z^(−1/3) on t = p/q kept as
+    the pair (p, q): (p (z p³ + 2q³), q (2 z p³ + q³)), no division.  It cubes the relative
+    error of p/q; the map is homogeneous in (p, q), so rounding in p and q only moves p/q,
+    which the next steps correct."""
+    c = p * p * p * z
+    d = q * q * q
+    return p * (c + 2.0 * d), q * (2.0 * c + d)
 
 
 def jkr_size_ratios(r_red_ref, r_red):
@@ -78,28 +81,37 @@ def jkr_size_ratios(r_red_ref, r_red):
     and δ_c = δ_c,ref c (δ_c ∝ a0²/R* ∝ R*^(1/3), :func:`jkr_critical_overlap`).  The law's
     Params carry a0 of the largest grains' pair.
     Without ``pow`` (which a SIMD loop runs lane by lane) and without square roots: 1/c =
-    (R*_ref/R*)^(1/3) from the rational guess (1 + (a + b − 1) z)/(a + b z), z = R*/R*_ref
+    z^(−1/3), z = R*/R*_ref, from the rational guess (1 + (a + b − 1) z)/(a + b z)
     (_SIZE_GUESS; within 19 % for 10⁻³ ≤ z ≤ 1 and exactly 1 at z = 1), then three Halley
-    steps, each cubing the relative error; c = z (1/c)² (z a product: R*_ref is the same
-    for every pair, so 1/R*_ref is taken once).  To rounding (a few units of the last place)
+    steps on its numerator and denominator (_halley_cube_root), each cubing the relative
+    error, and one division at the end; c = z (1/c)².  z and 1 − z are products (R*_ref is
+    the same for every pair, so 1/R*_ref is taken once), z set to 1 where R* = R*_ref, where
+    then c = 1/c = 1 exactly.  To rounding (a few units of the last place)
     for 10⁻³ ≤ z ≤ 1, radii that differ up to a thousandfold (tested; Simulation refuses
-    more); 3·10⁻⁶ at z = 10⁻⁴.  Four divisions.
+    more); 3·10⁻⁶ at z = 10⁻⁴.  The numerator and denominator stay within 10^±70 there.
+    One division.
     """
     a, b = _SIZE_GUESS
-    guess = a * r_red_ref + b * r_red  # 1 + (a + b − 1) z = (a + b z) + (1 − a)(1 − z): 1/c0 = 1 at z = 1
-    t = (guess + (1.0 - a) * (r_red_ref - r_red)) / guess
-    t = _halley_cube_root(t, r_red, r_red_ref)
-    t = _halley_cube_root(t, r_red, r_red_ref)
-    t = _halley_cube_root(t, r_red, r_red_ref)
-    return t * t * (r_red * (1.0 / r_red_ref)), t
+    inv_ref = 1.0 / r_red_ref
+    e = (r_red_ref - r_red) * inv_ref
+    z = r_red * inv_ref if e != 0.0 else 1.0
+    q = a + b * z  # 1 + (a + b − 1) z = (a + b z) + (1 − a)(1 − z): 1/c0 = 1 at z = 1
+    p, q = _halley_cube_root(q + (1.0 - a) * e, q, z)
+    p, q = _halley_cube_root(p, q, z)
+    p, q = _halley_cube_root(p, q, z)
+    t = p / q
+    return t * t * z, t
 
 
-def _halley_resolvent(q, s):
-    """One Halley step on h(q) = q³ − 9 s q² − 18, the resolvent cubic of
-    :func:`jkr_contact_root_of_s` for q = 1/m: q ← q − 2 h h'/(2 h'² − h h'')."""
-    h = (q - 9.0 * s) * q * q - 18.0
-    slope = (3.0 * q - 18.0 * s) * q
-    return q - 2.0 * h * slope / (2.0 * slope * slope - h * (6.0 * q - 18.0 * s))
+def _halley_resolvent(n, d, s):
+    """One Halley step q ← q − 2 h h'/(2 h'² − h h'') on h(q) = q³ − 9 s q² − 18, the
+    resolvent cubic of :func:`jkr_contact_root_of_s` for q = 1/m, on q = n/d kept as the
+    pair (n, d), without a division: with H = d³ h, S = d² h', C = d h'' and E = 2S² − HC,
+    (n, d) ← (n E − 2 H S, d E).  Homogeneous in (n, d) as :func:`_halley_cube_root`."""
+    h = (n - 9.0 * s * d) * n * n - 18.0 * d * d * d
+    slope = (3.0 * n - 18.0 * s * d) * n
+    e = 2.0 * slope * slope - h * (6.0 * n - 18.0 * s * d)
+    return n * e - 2.0 * h * slope, d * e
 
 
 def jkr_contact_root_of_s(s):
@@ -111,19 +123,21 @@ def jkr_contact_root_of_s(s):
     y = (w + sqrt(4/(3w) − w²)) / 2.  Here q = 1/m, the root of q³ − 9 s q² − 18 = 0
     (simple on the whole range, also at the break, where the quartic's two largest roots
     meet), by three Halley steps (_halley_resolvent) from q0 = (9s + sqrt(81s² − 26s + 28))/2
-    (within 2.5 % of q for every s, and q0 → 9s as q does at large s); then w = sqrt(2/q)
-    and 4/(3w) = (2/3) q w.  Exact to rounding (tested up to δ = 10⁸ δ_c), but for the
+    (within 2.5 % of q for every s, and q0 → 9s as q does at large s): two on (q0, 1), a
+    division, one on (q2, 1) giving (n, d), and u = 1/(n d), so that 1/q = d² u and q = n² u
+    (the two steps' n grows as q²⁵: no overflow below s ~ 10¹²); then w = sqrt(2/q) and
+    4/(3w) = (2/3) q w.  Exact to rounding (tested up to δ = 10⁸ δ_c), but for the
     conditioning at the break: there y − y_break ∝ sqrt(s − s_break), and y is as exact as
-    s allows (10⁻¹³ at s − s_break = 10⁻⁶).  Three square roots and four divisions, no
+    s allows (10⁻¹³ at s − s_break = 10⁻⁶).  Three square roots and two divisions, no
     ``pow`` and no branch.
     """
     s = max(s, _S_BREAK)
-    q = 0.5 * (9.0 * s + math.sqrt((81.0 * s - 26.0) * s + 28.0))
-    q = _halley_resolvent(q, s)
-    q = _halley_resolvent(q, s)
-    q = _halley_resolvent(q, s)
-    w = math.sqrt(2.0 / q)
-    return 0.5 * (w + math.sqrt(max((2.0 / 3.0) * q * w - w * w, 0.0)))
+    n, d = _halley_resolvent(0.5 * (9.0 * s + math.sqrt((81.0 * s - 26.0) * s + 28.0)), 1.0, s)
+    n, d = _halley_resolvent(n, d, s)
+    n, d = _halley_resolvent(n / d, 1.0, s)
+    u = 1.0 / (n * d)
+    w = math.sqrt(2.0 * d * d * u)
+    return 0.5 * (w + math.sqrt(max((2.0 / 3.0) * n * n * u * w - w * w, 0.0)))
 
 
 def jkr_contact_root(delta, delta_c):
