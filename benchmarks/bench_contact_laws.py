@@ -18,7 +18,9 @@ each law's engine pick its own.  Reported: the median
 over the rounds of the wall-clock time per grain-step [ns] of each law, and the median of
 the per-round ratio jkr/dmt (the target is ≤ TARGET = 1.5), with its quartiles and the
 share of the rounds at or below the target (on a shared host single rounds scatter by
-tens of per cent, hence the default 15 rounds); beside it the same ratio of the CPU time
+tens of per cent, hence the default 15 rounds), and the ratio of the two laws' fastest
+rounds (``ratio_of_minima``: other processes only ever add time, so each law's fastest
+round is the least disturbed); beside it the same ratio of the CPU time
 the process used (time.process_time, all its threads: less disturbed than the wall clock
 when other processes share the cores, but it counts the threads' spinning at barriers).  Each
 law runs its own slab, grown from the same seed with the bonds at that law's rest overlap
@@ -104,6 +106,8 @@ def main(argv=None) -> dict:
     out["ratio_jkr_over_dmt"] = statistics.median(ratios)
     out["ratio_quartiles"] = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3
     out["share_of_rounds_within_target"] = sum(r <= TARGET for r in ratios) / len(ratios)
+    out["ratio_of_minima"] = (min(r["jkr+wada"]["ns_per_grain_step"] for r in rounds)
+                              / min(r["dmt+viscous"]["ns_per_grain_step"] for r in rounds))
     out["cpu_ratio_jkr_over_dmt"] = statistics.median(r["jkr+wada"]["cpu_ns_per_grain_step"] / r["dmt+viscous"]
                                                       ["cpu_ns_per_grain_step"] for r in rounds)
     print(json.dumps({k: v for k, v in out.items() if k != "rounds"}, indent=1))

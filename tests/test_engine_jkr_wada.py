@@ -266,10 +266,12 @@ def test_a_body_whose_radii_differ_more_than_the_law_scales_is_refused():
     the law, naming it and the radii; the seed's law takes any spread."""
     from adem.model import jkr_wada
 
-    state = colliding_pair(0.1, densities=SILICA.density, dt=DT_JKR)
-    state.radii[1] = 0.9 * jkr_wada.MIN_RADIUS_RATIO * state.radii[0]
+    def pair(ratio):
+        r = SILICA.radius
+        return colliding_pair(0.1, radii=(r, ratio * jkr_wada.MIN_RADIUS_RATIO * r), densities=SILICA.density,
+                              dt=DT_JKR)
+
     with pytest.raises(ValueError, match=r"jkr \+ wada: the grain radii span"):
-        jkr_simulation(state, check_time_step=False)
-    adem.Simulation(state, dt=DT_JKR, threads=1, check_time_step=False)
-    state.radii[1] = 1.1 * jkr_wada.MIN_RADIUS_RATIO * state.radii[0]
-    jkr_simulation(state, check_time_step=False)
+        jkr_simulation(pair(0.9), check_time_step=False)
+    adem.Simulation(pair(0.9), dt=DT_JKR, threads=1, check_time_step=False)
+    jkr_simulation(pair(1.1), check_time_step=False)
