@@ -37,7 +37,7 @@ def test_jkr_constants_match_their_definitions():
 
 def test_jkr_contact_radius_solves_the_jkr_relation_over_the_whole_range():
     t = np.concatenate([[-1.0, 100.0, 0.0], np.linspace(-1.0, 1.0, 4001), np.geomspace(1.0, 100.0, 1001),
-                        np.geomspace(100.0, 1e8, 301), -1.0 + np.geomspace(1e-12, 1e-3, 50)])
+                        np.geomspace(100.0, 1e16, 601), -1.0 + np.geomspace(1e-12, 1e-3, 50)])
     worst = 0.0
     for ti in t:
         delta = ti * D_C
@@ -45,6 +45,9 @@ def test_jkr_contact_radius_solves_the_jkr_relation_over_the_whole_range():
         assert a >= A0 * 6 ** (-2 / 3) * (1 - 1e-7)  # the stable branch: dδ/da ≥ 0
         worst = max(worst, abs(jkr.jkr_overlap(a, A0, R_RED) - delta) / max(abs(delta), D_C))
     assert worst < 5e-15
+    # beyond any grains' full overlap s is clamped (finite, never an overflow)
+    top = jkr.jkr_contact_root_of_s(jkr._S_TOP)
+    assert math.isfinite(top) and jkr.jkr_contact_root_of_s(1e300) == jkr.jkr_contact_root_of_s(math.inf) == top
 
 
 def test_jkr_contact_radius_is_the_largest_root_of_the_quartic():

@@ -26,6 +26,12 @@ import math
 
 _CBRT6 = 6.0 ** (1.0 / 3.0)
 _S_BREAK = -(6.0 ** (-1.0 / 3.0))  # 2 R* δ / a0² at δ = −δ_c
+# jkr_contact_root_of_s: the largest s it solves for (larger s is clamped to it; grains of 1 m
+# fully overlapping have s ~ 10⁸, 10¹¹ with a surface energy of 10⁻⁶ J/m²), and the power
+# of two its first Halley steps start from as the denominator (an exact scaling: it keeps the
+# numerator, which grows as q²⁵, finite for s ≤ _S_TOP and normal for s ≥ _S_BREAK)
+_S_TOP = 1e16
+_HALLEY_SCALE = 2.0 ** -20
 # the rational first guess of jkr_size_ratios: the (a, b) of (a + b z)/(1 + (a + b − 1) z) with
 # the least largest relative error from z^(1/3) over 10⁻³ ≤ z ≤ 1 (a search on a grid)
 _SIZE_GUESS = (0.11, 7.658227848101266)
@@ -123,16 +129,18 @@ def jkr_contact_root_of_s(s):
     y = (w + sqrt(4/(3w) − w²)) / 2.  Here q = 1/m, the root of q³ − 9 s q² − 18 = 0
     (simple on the whole range, also at the break, where the quartic's two largest roots
     meet), by three Halley steps (_halley_resolvent) from q0 = (9s + sqrt(81s² − 26s + 28))/2
-    (within 2.5 % of q for every s, and q0 → 9s as q does at large s): two on (q0, 1), a
-    division, one on (q2, 1) giving (n, d), and u = 1/(n d), so that 1/q = d² u and q = n² u
-    (the two steps' n grows as q²⁵: no overflow below s ~ 10¹²); then w = sqrt(2/q) and
-    4/(3w) = (2/3) q w.  Exact to rounding (tested up to δ = 10⁸ δ_c), but for the
+    (within 2.5 % of q for every s, and q0 → 9s as q does at large s): two on (q0 σ, σ)
+    (σ = 2⁻²⁰, which changes no bit: the two steps' numerator grows as (q σ)²⁵), a division,
+    one on (q2, 1) giving (n, d), and u = 1/(n d), so that 1/q = d² u and q = n² u; then
+    w = sqrt(2/q) and 4/(3w) = (2/3) q w.  s above 10¹⁶, beyond any grains' full overlap,
+    is clamped to it.  Exact to rounding (tested up to δ = 10¹⁶ δ_c), but for the
     conditioning at the break: there y − y_break ∝ sqrt(s − s_break), and y is as exact as
     s allows (10⁻¹³ at s − s_break = 10⁻⁶).  Three square roots and two divisions, no
     ``pow`` and no branch.
     """
-    s = max(s, _S_BREAK)
-    n, d = _halley_resolvent(0.5 * (9.0 * s + math.sqrt((81.0 * s - 26.0) * s + 28.0)), 1.0, s)
+    s = min(max(s, _S_BREAK), _S_TOP)
+    n, d = _halley_resolvent(_HALLEY_SCALE * 0.5 * (9.0 * s + math.sqrt((81.0 * s - 26.0) * s + 28.0)),
+                             _HALLEY_SCALE, s)
     n, d = _halley_resolvent(n, d, s)
     n, d = _halley_resolvent(n / d, 1.0, s)
     u = 1.0 / (n * d)
