@@ -219,6 +219,7 @@ def test_law_functions_compile_with_numba_to_the_same_numbers():
         (wada.to_tangent_plane, (1e-10, 2e-10, 3e-10, 0.0, 0.6, 0.8)),
         (wada.turn_about_normal, (1e-10, 2e-10, 3e-10, 0.0, 0.6, 0.8, 0.1)),
         (jkr.jkr_contact_root_of_s, (-1.0,)), (jkr.jkr_contact_root_of_s, (2.0 / 3.0,)),
+        (jkr.jkr_contact_root_of_s, (1e12,)), (jkr.jkr_size_ratios, (R_RED, 0.3 * R_RED)),
     ]
     kernels = law.compiled(jkr_wada)  # the law's functions as the kernels compile them (calls between them too)
     for func, args in cases:
